@@ -1,0 +1,52 @@
+# Top-level build. Every target does its own set-up (tools/setup.sh), so any one of them works
+# alone on a fresh machine. Everything built goes to build/ (git ignores it).
+#   make demo    the main job: a simulated swarm with the operator UI
+#   make test    the whole test suite
+#   make setup   .venv + every Debian package the targets need (as root)
+#   make bench   every benchmark in bench/, one result line each
+#   make sitl    the firmware built for the host (shared library used by tests and the simulator)
+#   make firmware  the cross build for the flight board
+SHELL := /bin/bash
+BUILD := build
+VENV := .venv
+PY := $(VENV)/bin/python
+SETUP := tools/setup.sh
+DIALECT_STAMP := $(BUILD)/mavlink/xml.sha256
+
+.PHONY: all setup venv test demo bench sitl firmware dialect clean help
+all: sitl
+
+help:
+	@sed -n '3,10p' Makefile
+
+setup:
+	@$(SETUP) debs build cross bench
+	@$(SETUP) venv
+
+venv:
+	@$(SETUP) venv
+
+$(DIALECT_STAMP): mavlink_dialect/blimp.xml mavlink_dialect/__init__.py | venv
+	@$(PY) -m mavlink_dialect generate
+
+dialect: venv $(DIALECT_STAMP)
+
+test: venv dialect
+	@$(SETUP) debs build cross bench
+	@$(PY) -m pytest
+
+demo: venv dialect
+	@$(PY) tools/demo.py
+
+bench: venv dialect
+	@$(SETUP) debs build bench
+	@$(PY) bench/run_all.py
+
+sitl: venv dialect
+	@echo "make sitl: the host firmware build is not built yet (firmware-core issue)."
+
+firmware:
+	@echo "make firmware: the flight board is not built yet (STM32F405 board issue)."; exit 1
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,128 @@
+"""The blimp MAVLink dialect: generation and explicit loading (DESIGN.md, contract 1).
+
+`blimp.xml` beside this file is the one definition. `generate()` runs pymavlink's mavgen into
+`build/mavlink/` (C headers under `c/`, the Python module under `python/`); `load()` imports the
+generated Python module by path, regenerating it when the XML is newer. Nothing here reads
+`MAVLINK_DIALECT` or writes into site-packages.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+import io
+import os
+import shutil
+import sys
+import tempfile
+import types
+from pathlib import Path
+
+NAME = "blimp"
+XML_PATH = Path(__file__).resolve().parent / "blimp.xml"
+REPO_ROOT = XML_PATH.parent.parent
+# Message ids 42600..42649 are this dialect's block (free of the public dialects).
+ID_BLOCK = range(42600, 42650)
+
+
+def build_dir() -> Path:
+    """Where generated code goes: `$BLIMP_BUILD_DIR/mavlink` or `<repo>/build/mavlink`."""
+    root = os.environ.get("BLIMP_BUILD_DIR")
+    return (Path(root) if root else REPO_ROOT / "build") / "mavlink"
+
+
+def c_include_dir() -> Path:
+    """The folder to pass as `-isystem`; `#include <blimp/mavlink.h>` then works."""
+    return build_dir() / "c"
+
+
+def python_module_path() -> Path:
+    return build_dir() / "python" / f"{NAME}.py"
+
+
+def _pymavlink_xml_dir() -> Path:
+    import pymavlink
+
+    return Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+
+
+def _stage_xml(dest: Path) -> Path:
+    """Copy blimp.xml and the public XML files it includes into one folder, so that
+    `<include>common.xml</include>` resolves relative to the XML's folder as mavgen expects."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("common.xml", "standard.xml", "minimal.xml"):
+        shutil.copyfile(_pymavlink_xml_dir() / name, dest / name)
+    staged = dest / XML_PATH.name
+    shutil.copyfile(XML_PATH, staged)
+    return staged
+
+
+def _mavgen(language: str, output: Path, xml: Path) -> None:
+    from pymavlink.generator import mavgen
+
+    # The schema's unit list lacks N and N.m; tests/dialect checks our units instead.
+    opts = mavgen.Opts(str(output), wire_protocol="2.0", language=language, validate=True,
+                       strict_units=False)
+    chatter = io.StringIO()
+    with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
+        ok = mavgen.mavgen(opts, [str(xml)])
+    if not ok:
+        raise RuntimeError(f"mavgen ({language}) failed on {XML_PATH}:\n{chatter.getvalue()}")
+
+
+def xml_digest() -> str:
+    """SHA-256 of blimp.xml, recorded beside the generated code to detect stale output."""
+    return hashlib.sha256(XML_PATH.read_bytes()).hexdigest()
+
+
+def is_current() -> bool:
+    stamp = build_dir() / "xml.sha256"
+    return (stamp.exists() and stamp.read_text().strip() == xml_digest()
+            and python_module_path().exists()
+            and (c_include_dir() / NAME / "mavlink.h").exists())
+
+
+def generate(force: bool = False) -> Path:
+    """Generate the C headers and the Python module into build/mavlink (atomically)."""
+    out = build_dir()
+    if not force and is_current():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="mavlink.", dir=out.parent))
+    try:
+        xml = _stage_xml(tmp / "xml")
+        _mavgen("C", tmp / "c", xml)
+        (tmp / "python").mkdir()
+        _mavgen("Python3", tmp / "python" / f"{NAME}.py", xml)
+        (tmp / "xml.sha256").write_text(xml_digest() + "\n")
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+_loaded: types.ModuleType | None = None
+
+
+def load() -> types.ModuleType:
+    """Import the generated Python module for this dialect (generating it when missing or stale).
+
+    The module is loaded under the private name `blimp_mavlink_dialect`, so it never shadows or
+    replaces pymavlink's own dialect modules.
+    """
+    global _loaded
+    if _loaded is not None:
+        return _loaded
+    os.environ.setdefault("MAVLINK20", "1")
+    generate()
+    spec = importlib.util.spec_from_file_location("blimp_mavlink_dialect", python_module_path())
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    _loaded = module
+    return module
