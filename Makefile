@@ -13,6 +13,8 @@ PY := $(VENV)/bin/python
 SETUP := tools/setup.sh
 DIALECT_STAMP := $(BUILD)/mavlink/xml.sha256
 
+include firmware/firmware.mk
+
 .PHONY: all setup venv test demo bench sitl firmware dialect clean help
 all: sitl
 
@@ -33,6 +35,7 @@ dialect: venv $(DIALECT_STAMP)
 
 test: venv dialect
 	@$(SETUP) debs build cross bench
+	@$(MAKE) --no-print-directory fw-host fw-arm
 	@$(PY) -m pytest
 
 demo: venv dialect
