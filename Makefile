@@ -46,7 +46,7 @@ bench: venv dialect
 	@$(PY) bench/run_all.py
 
 sitl: venv dialect
-	@echo "make sitl: the host firmware build is not built yet (firmware-core issue)."
+	@$(MAKE) --no-print-directory fw-sitl
 
 firmware:
 	@echo "make firmware: the flight board is not built yet (STM32F405 board issue)."; exit 1

@@ -21,16 +21,26 @@ FW_ARM_CFLAGS := $(FW_WARN) -Os -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloa
                  -ffunction-sections -fdata-sections -fsingle-precision-constant $(FW_INCLUDES)
 # Generated firmware sources (parameter table etc.): rules that make them add to FW_GENERATED.
 FW_GENERATED :=
+# The parameter table (and build/firmware/gen/params.json for the ground station) from params.toml.
+FW_GENERATED += $(FW_GEN)/params_table.h
+$(FW_GEN)/params_table.h: $(FW_DIR)/params.toml $(FW_DIR)/gen_params.py
+	@mkdir -p $(@D)
+	$(PY) $(FW_DIR)/gen_params.py $(FW_DIR)/params.toml $(@D)
 
-$(FW_BUILD)/host/libblimpfw.so: $(FW_HOST_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
+# The list of sources, rewritten only when it changes, so that removing a file rebuilds too.
+FW_SRC_LIST := $(FW_BUILD)/sources.txt
+$(shell mkdir -p $(FW_BUILD) && (echo '$(FW_HOST_SRCS)' | cmp -s - $(FW_SRC_LIST) || \
+        echo '$(FW_HOST_SRCS)' > $(FW_SRC_LIST)))
+
+$(FW_BUILD)/host/libblimpfw.so: $(FW_SRC_LIST) $(FW_HOST_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
 	@mkdir -p $(@D)
 	$(CC) $(FW_HOST_CFLAGS) -shared -o $@ $(FW_HOST_SRCS) -lm
 
-$(FW_BUILD)/host-san/libblimpfw.so: $(FW_HOST_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
+$(FW_BUILD)/host-san/libblimpfw.so: $(FW_SRC_LIST) $(FW_HOST_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
 	@mkdir -p $(@D)
 	$(CC) $(FW_SAN_CFLAGS) -shared -o $@ $(FW_HOST_SRCS) -lm
 
-$(FW_BUILD)/arm/portable.stamp: $(FW_PORTABLE_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
+$(FW_BUILD)/arm/portable.stamp: $(FW_SRC_LIST) $(FW_PORTABLE_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
 	@mkdir -p $(@D)
 	@for src in $(FW_PORTABLE_SRCS); do \
 	  $(ARM_CC) $(FW_ARM_CFLAGS) -c -o $(@D)/$$(basename $$src .c).o $$src || exit 1; done
@@ -42,3 +52,13 @@ fw-san: dialect $(FW_BUILD)/host-san/libblimpfw.so
 fw-arm: dialect
 	@$(SETUP) debs cross
 	@$(MAKE) --no-print-directory $(FW_BUILD)/arm/portable.stamp
+
+# SITL: portable firmware + boards/sitl as one shared library for the simulator (sitl/firmware.py
+# loads one private copy per blimp). Kept last so that FW_GENERATED has its final value here.
+FW_SITL_SRCS := $(FW_PORTABLE_SRCS) $(wildcard $(FW_DIR)/boards/sitl/*.c)
+$(FW_BUILD)/sitl/libblimpfw_sitl.so: $(FW_SITL_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
+	@mkdir -p $(@D)
+	$(CC) $(FW_HOST_CFLAGS) -shared -o $@ $(FW_SITL_SRCS) -lm
+
+.PHONY: fw-sitl
+fw-sitl: dialect $(FW_BUILD)/sitl/libblimpfw_sitl.so

@@ -1,0 +1,41 @@
+/* Estimator module: reads the IMU and the altimeter through the HAL and runs the attitude filter
+ * (lib/att_filter) and the altitude Kalman filter (lib/alt_kf) on them; also runs the gyro-bias
+ * calibration on request. The filters are pure; this module only does the I/O around them. */
+#pragma once
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "lib/alt_kf.h"
+#include "lib/att_filter.h"
+
+typedef struct {
+    att_filter_params_t att;
+    alt_kf_params_t alt;
+    att_gyro_cal_params_t gyro_cal;
+} estimator_params_t;
+
+typedef enum {
+    ESTIMATOR_CAL_IDLE = 0,
+    ESTIMATOR_CAL_RUNNING,
+    ESTIMATOR_CAL_DONE,    /* result installed (reported once, then IDLE) */
+    ESTIMATOR_CAL_FAILED,  /* the blimp moved (reported once, then IDLE) */
+} estimator_cal_t;
+
+typedef struct {
+    att_filter_state_t att;
+    alt_kf_state_t alt;
+    att_gyro_cal_t cal;
+    estimator_cal_t cal_state;
+    float range_m;          /* [m] latest raw range (any validity) */
+    float accel_up_m_s2;    /* [m/s^2] last vertical acceleration fed to alt_kf */
+    uint32_t imu_missing;   /* steps without a new IMU sample (saturates) */
+    bool have_imu;          /* an IMU sample was ever read */
+} estimator_t;
+
+void estimator_reset(estimator_t *e);
+/* One step: read HAL sensors, update both filters over dt_s. */
+void estimator_update(estimator_t *e, const estimator_params_t *p, float dt_s);
+/* BLIMP_ESTIMATOR_* health bits of both filters. */
+uint8_t estimator_health(const estimator_t *e, const estimator_params_t *p);
+/* Start a gyro calibration; false when one is already running. */
+bool estimator_start_gyro_cal(estimator_t *e);

@@ -1,0 +1,472 @@
+"""The swarm file: a TOML description of every blimp (link, camera, identity, calibration) and of
+the formation and controller gains, validated into typed dataclasses (issue 5, "Build").
+Errors name the file, the line and the key. `sitl_config(n)` builds the defaults for a local
+`blimp-sitl run --blimps N` (UDP 14560+k, MJPEG 8600+k). Calibration follows paper eq (1).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+# Camera contract shared with the simulator: pinhole 320x240, horizontal field of view 70 deg.
+DEFAULT_IMAGE_SIZE_PX = (320, 240)
+DEFAULT_HFOV_RAD = math.radians(70.0)
+# Visual identity contract: the band's vertical extent is the envelope diameter D = 0.4 m.
+DEFAULT_L0_M = 0.4
+# Saturated hues (OpenCV HSV, hue in [0, 180)) used when the simulator's table is unavailable.
+FALLBACK_HUES = (0, 60, 120, 30, 150, 90, 15, 105, 135, 45, 75, 165, 8, 52, 112, 142)
+FALLBACK_HUE_HALF_WIDTH = 6
+
+
+class ConfigError(ValueError):
+    """A swarm-file error: `file:line: key: message`."""
+
+    def __init__(self, file: str, line: int | None, key: str, message: str):
+        self.file, self.line, self.key, self.message = file, line, key, message
+        where = f"{file}:{line}" if line else file
+        super().__init__(f"{where}: {key}: {message}")
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """One PID of paper eqs (5)-(8). `direct_acting`: output rises with the measurement (the
+    error is measurement - setpoint), as for distance -> speed and bearing -> yaw torque."""
+    kp: float
+    ki: float = 0.0
+    kd: float = 0.0
+    out_min: float = -math.inf
+    out_max: float = math.inf
+    integral_limit: float = math.inf   # bound on ki * integral, in output units
+    derivative_tau_s: float = 0.1      # first-order low-pass on the derivative term
+    direct_acting: bool = False
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Follower loops. distance: eq (5), [m] -> closing speed [m/s]; speed: eq (6),
+    [m/s] -> pitch target [rad]; yaw: eq (8), bearing [rad] -> yaw torque [N.m]."""
+    distance: PidGains = PidGains(kp=0.6, ki=0.03, kd=0.3, out_min=-0.35, out_max=0.35,
+                                  integral_limit=0.15, direct_acting=True)
+    speed: PidGains = PidGains(kp=0.6, ki=0.25, kd=0.0, out_min=-0.2, out_max=0.2,
+                               integral_limit=0.15)
+    yaw: PidGains = PidGains(kp=0.02, ki=0.002, kd=0.012, out_min=-0.012, out_max=0.012,
+                             integral_limit=0.004, direct_acting=True)
+    # Forward-force feed-forward from the speed loop (eq 4 inverted; see docs/groundstation.md).
+    mass_kg: float = 0.25               # mass plus added mass along body x
+    accel_max_m_s2: float = 0.3         # horizontal acceleration at the pitch limit
+    drag_n_per_m_s: float = 0.08        # linear drag, feeds the commanded speed forward
+    force_x_max_n: float = 0.12
+    search_torque_nm: float = 0.006     # yaw torque while SEARCHING (rotates in place)
+
+
+@dataclass(frozen=True)
+class Formation:
+    d_setpoint_m: float = 1.5           # paper: d_setpoint = 1.5 m
+    psi_setpoint_rad: float = 0.0       # paper: psi_setpoint = 0
+    height_m: float = 1.2               # height target when the leader's height is unknown
+    height_offset_m: float = 0.0        # follower height = leader height + offset
+    control_rate_hz: float = 20.0       # BLIMP_SETPOINT rate to each blimp
+    track_bridge_s: float = 1.0         # a track survives a dropout this long
+    search_timeout_s: float = 20.0      # a search this long raises the lost-leader alert
+    assistant_turn_rate_rad_s: float = 0.35  # switch assistant: commanded turn "sharp"
+    assistant_hold_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class Identity:
+    """How a blimp looks to the others: colour band hue range (OpenCV HSV, hue 0..179, wraps
+    when lo > hi) and/or an ArUco id (DICT_4X4_50) of side `aruco_size_m`."""
+    hue_range: tuple[int, int] | None = None
+    aruco_id: int | None = None
+    aruco_size_m: float = 0.1
+    sat_min: int = 110
+    val_min: int = 60
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A camera as a pinhole: focal length and principal point in pixels. From a swarm file
+    either directly or from (d0, l0_f) by eq (1): f = d0 * l0_f / L0."""
+    focal_px: float
+    principal_point_px: tuple[float, float]
+    image_size_px: tuple[int, int] = DEFAULT_IMAGE_SIZE_PX
+
+    @property
+    def hfov_rad(self) -> float:
+        return 2.0 * math.atan(self.image_size_px[0] / 2.0 / self.focal_px)
+
+
+def focal_from_fov(image_width_px: int, hfov_rad: float) -> float:
+    return image_width_px / 2.0 / math.tan(hfov_rad / 2.0)
+
+
+def default_calibration() -> Calibration:
+    w, h = DEFAULT_IMAGE_SIZE_PX
+    return Calibration(focal_from_fov(w, DEFAULT_HFOV_RAD), (w / 2.0, h / 2.0), (w, h))
+
+
+@dataclass(frozen=True)
+class BlimpConfig:
+    sysid: int
+    mavlink_url: str
+    camera: str                          # device index ("0"), URL, or file
+    identity: Identity
+    calibration: Calibration
+    l0_m: float = DEFAULT_L0_M           # L0 of eqs (1)-(3) as seen by the others
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    blimps: tuple[BlimpConfig, ...]
+    formation: Formation = field(default_factory=Formation)
+    gains: Gains = field(default_factory=Gains)
+    leader_sysid: int = 0                # 0: the first blimp
+    signing_key: bytes | None = None     # 32 bytes; sign every message when set
+    gcs_sysid: int = 255
+    source: str = "<built-in>"
+
+    @property
+    def order(self) -> tuple[int, ...]:
+        """The swarm order of the turn rule (blimp i+1 / i+2)."""
+        return tuple(b.sysid for b in self.blimps)
+
+    def blimp(self, sysid: int) -> BlimpConfig:
+        for b in self.blimps:
+            if b.sysid == sysid:
+                return b
+        raise KeyError(sysid)
+
+    @property
+    def initial_leader(self) -> int:
+        return self.leader_sysid or self.blimps[0].sysid
+
+
+# ---------------------------------------------------------------------------------------------
+# Line lookup: tomllib keeps no positions, so find them in the text.
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+_KEYLINE = re.compile(r"^\s*([A-Za-z0-9_\-\"'.\s]+?)\s*=")
+
+
+def _split_key(text: str) -> list[str]:
+    return [part.strip().strip("\"'") for part in text.split(".")]
+
+
+def key_lines(text: str) -> dict[tuple, int]:
+    """Map every table and key path (array-of-table entries indexed) to its 1-based line."""
+    lines: dict[tuple, int] = {}
+    counts: dict[tuple, int] = {}
+    table: tuple = ()
+    depth = 0
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0] if '"' not in raw and "'" not in raw else raw
+        if depth > 0:  # inside a multi-line array
+            depth += line.count("[") - line.count("]")
+            continue
+        header = _HEADER.match(line)
+        if header and "=" not in line:
+            path = tuple(_split_key(header.group(2)))
+            if header.group(1) == "[[":
+                base: tuple = ()
+                for part in path[:-1]:
+                    base = base + (part,)
+                    if base in counts:
+                        base = base + (counts[base] - 1,)
+                key = base + (path[-1],)
+                counts[key] = counts.get(key, 0) + 1
+                table = key + (counts[key] - 1,)
+            else:
+                resolved: tuple = ()
+                for part in path:
+                    resolved = resolved + (part,)
+                    if resolved in counts:
+                        resolved = resolved + (counts[resolved] - 1,)
+                table = resolved
+            lines.setdefault(table, number)
+            continue
+        match = _KEYLINE.match(line)
+        if match:
+            path = table + tuple(_split_key(match.group(1)))
+            lines.setdefault(path, number)
+            value = line[match.end():]
+            depth = value.count("[") - value.count("]")
+            depth = max(depth, 0)
+    return lines
+
+
+class _Reader:
+    """Validates one parsed TOML document, raising ConfigError with file, line and key."""
+
+    def __init__(self, file: str, text: str):
+        self.file = file
+        self.lines = key_lines(text)
+
+    def line_of(self, path: tuple) -> int | None:
+        while path:
+            if path in self.lines:
+                return self.lines[path]
+            path = path[:-1]
+        return None
+
+    def fail(self, path: tuple, message: str) -> ConfigError:
+        key = ".".join(f"[{p}]" if isinstance(p, int) else p for p in path).replace(".[", "[")
+        return ConfigError(self.file, self.line_of(path), key or "<top>", message)
+
+    def table(self, data: Any, path: tuple, allowed: set[str]) -> dict:
+        if not isinstance(data, dict):
+            raise self.fail(path, f"expected a table, got {type(data).__name__}")
+        for key in data:
+            if key not in allowed:
+                raise self.fail(path + (key,),
+                                f"unknown key (expected one of: {', '.join(sorted(allowed))})")
+        return data
+
+    def number(self, data: dict, path: tuple, key: str, default: float | None = None,
+               lo: float = -math.inf, hi: float = math.inf, positive: bool = False) -> float:
+        if key not in data:
+            if default is None:
+                raise self.fail(path + (key,), "missing (required)")
+            return default
+        value = data[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(path + (key,), f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value) and not (math.isinf(value) and (lo, hi) == (-math.inf,
+                                                                                   math.inf)):
+            raise self.fail(path + (key,), f"must be finite, got {value}")
+        if positive and value <= 0.0:
+            raise self.fail(path + (key,), f"must be > 0, got {value}")
+        if not lo <= value <= hi:
+            raise self.fail(path + (key,), f"must be within [{lo}, {hi}], got {value}")
+        return value
+
+    def integer(self, data: dict, path: tuple, key: str, default: int | None = None,
+                lo: int = -(2**31), hi: int = 2**31) -> int:
+        if key not in data:
+            if default is None:
+                raise self.fail(path + (key,), "missing (required)")
+            return default
+        value = data[key]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(path + (key,), f"expected an integer, got {value!r}")
+        if not lo <= value <= hi:
+            raise self.fail(path + (key,), f"must be within [{lo}, {hi}], got {value}")
+        return value
+
+    def string(self, data: dict, path: tuple, key: str, default: str | None = None) -> str:
+        if key not in data:
+            if default is None:
+                raise self.fail(path + (key,), "missing (required)")
+            return default
+        value = data[key]
+        if isinstance(value, int) and not isinstance(value, bool):
+            return str(value)  # a camera device index
+        if not isinstance(value, str) or not value.strip():
+            raise self.fail(path + (key,), f"expected a non-empty string, got {value!r}")
+        return value
+
+    def pair(self, data: dict, path: tuple, key: str, integer: bool = False) -> tuple:
+        value = data[key]
+        ok = isinstance(value, list) and len(value) == 2 and all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        if ok and integer:
+            ok = all(isinstance(v, int) for v in value)
+        if not ok:
+            kind = "integers" if integer else "numbers"
+            raise self.fail(path + (key,), f"expected a pair of {kind}, got {value!r}")
+        return tuple(int(v) for v in value) if integer else tuple(float(v) for v in value)
+
+    # -- sections --------------------------------------------------------------------------
+
+    def pid(self, data: Any, path: tuple, base: PidGains) -> PidGains:
+        names = {f.name for f in fields(PidGains)}
+        data = self.table(data, path, names)
+        values: dict[str, Any] = {}
+        for f in fields(PidGains):
+            if f.name == "direct_acting":
+                continue  # a property of the loop, not a tuning choice
+            if f.name in data:
+                values[f.name] = self.number(data, path, f.name)
+        gains = PidGains(**{**base.__dict__, **values})
+        if gains.out_min >= gains.out_max:
+            raise self.fail(path + ("out_max",), "must be greater than out_min")
+        if gains.kp < 0 or gains.ki < 0 or gains.kd < 0:
+            raise self.fail(path, "gains kp, ki, kd must be >= 0 (signs are fixed by the loop)")
+        return gains
+
+    def gains(self, data: Any, path: tuple) -> Gains:
+        base = Gains()
+        data = self.table(data, path, {f.name for f in fields(Gains)})
+        values: dict[str, Any] = {}
+        for name in ("distance", "speed", "yaw"):
+            if name in data:
+                values[name] = self.pid(data[name], path + (name,), getattr(base, name))
+        for f in fields(Gains):
+            if f.name in data and f.name not in values:
+                values[f.name] = self.number(data, path, f.name, positive=True)
+        return Gains(**{**base.__dict__, **values})
+
+    def formation(self, data: Any, path: tuple) -> Formation:
+        base = Formation()
+        data = self.table(data, path, {f.name for f in fields(Formation)})
+        values = {}
+        for f in fields(Formation):
+            if f.name in data:
+                signed = f.name in ("psi_setpoint_rad", "height_offset_m")
+                values[f.name] = self.number(data, path, f.name, positive=not signed)
+        return Formation(**{**base.__dict__, **values})
+
+    def identity(self, data: Any, path: tuple) -> Identity:
+        data = self.table(data, path, {"hue_range", "aruco_id", "aruco_size_m", "sat_min",
+                                       "val_min"})
+        hue = None
+        if "hue_range" in data:
+            hue = self.pair(data, path, "hue_range", integer=True)
+            if not all(0 <= h < 180 for h in hue):
+                raise self.fail(path + ("hue_range",), f"hues must be in [0, 180), got {hue}")
+        aruco = None
+        if "aruco_id" in data:
+            aruco = self.integer(data, path, "aruco_id", lo=0, hi=49)
+        if hue is None and aruco is None:
+            raise self.fail(path, "needs hue_range and/or aruco_id")
+        return Identity(hue, aruco, self.number(data, path, "aruco_size_m", 0.1, positive=True),
+                        self.integer(data, path, "sat_min", 110, 0, 255),
+                        self.integer(data, path, "val_min", 60, 0, 255))
+
+    def calibration(self, data: Any, path: tuple, l0_m: float) -> Calibration:
+        data = self.table(data, path, {"d0_m", "l0_f_px", "focal_px", "principal_point_px",
+                                       "image_size_px"})
+        size = DEFAULT_IMAGE_SIZE_PX
+        if "image_size_px" in data:
+            size = self.pair(data, path, "image_size_px", integer=True)
+            if min(size) <= 0:
+                raise self.fail(path + ("image_size_px",), "must be positive")
+        if "principal_point_px" in data:
+            centre = self.pair(data, path, "principal_point_px")
+        else:
+            centre = (size[0] / 2.0, size[1] / 2.0)
+        has_focal = "focal_px" in data
+        has_d0 = "d0_m" in data or "l0_f_px" in data
+        if has_focal and has_d0:
+            raise self.fail(path + ("focal_px",), "give either focal_px or (d0_m, l0_f_px)")
+        if has_focal:
+            focal = self.number(data, path, "focal_px", positive=True)
+        elif has_d0:
+            d0 = self.number(data, path, "d0_m", positive=True)
+            l0f = self.number(data, path, "l0_f_px", positive=True)
+            focal = d0 * l0f / l0_m  # eq (1)
+        else:
+            focal = focal_from_fov(size[0], DEFAULT_HFOV_RAD)
+        return Calibration(focal, centre, size)
+
+    def blimp(self, data: Any, path: tuple) -> BlimpConfig:
+        data = self.table(data, path, {"sysid", "mavlink", "camera", "identity", "l0_m",
+                                       "calibration"})
+        sysid = self.integer(data, path, "sysid", lo=1, hi=254)
+        l0 = self.number(data, path, "l0_m", DEFAULT_L0_M, positive=True)
+        if "identity" not in data:
+            raise self.fail(path + ("identity",), "missing (required)")
+        return BlimpConfig(
+            sysid=sysid,
+            mavlink_url=self.string(data, path, "mavlink"),
+            camera=self.string(data, path, "camera"),
+            identity=self.identity(data["identity"], path + ("identity",)),
+            calibration=self.calibration(data.get("calibration", {}), path + ("calibration",),
+                                         l0),
+            l0_m=l0)
+
+    def swarm(self, data: dict) -> SwarmConfig:
+        data = self.table(data, (), {"blimp", "formation", "gains", "swarm"})
+        swarm = self.table(data.get("swarm", {}), ("swarm",),
+                           {"leader", "signing_key_hex", "gcs_sysid"})
+        raw = data.get("blimp")
+        if not isinstance(raw, list) or not raw:
+            raise self.fail(("blimp",), "needs at least one [[blimp]] table")
+        blimps = [self.blimp(b, ("blimp", k)) for k, b in enumerate(raw)]
+        seen: dict[int, int] = {}
+        for k, b in enumerate(blimps):
+            if b.sysid in seen:
+                raise self.fail(("blimp", k, "sysid"),
+                                f"sysid {b.sysid} already used by blimp[{seen[b.sysid]}]")
+            seen[b.sysid] = k
+        key = None
+        if "signing_key_hex" in swarm:
+            text = self.string(swarm, ("swarm",), "signing_key_hex")
+            try:
+                key = bytes.fromhex(text)
+            except ValueError:
+                key = b""
+            if len(key) != 32:
+                raise self.fail(("swarm", "signing_key_hex"), "expected 64 hex digits (32 bytes)")
+        leader = self.integer(swarm, ("swarm",), "leader", 0, 0, 254)
+        if leader and leader not in seen:
+            raise self.fail(("swarm", "leader"), f"no blimp has sysid {leader}")
+        return SwarmConfig(
+            blimps=tuple(blimps),
+            formation=self.formation(data.get("formation", {}), ("formation",)),
+            gains=self.gains(data.get("gains", {}), ("gains",)),
+            leader_sysid=leader, signing_key=key,
+            gcs_sysid=self.integer(swarm, ("swarm",), "gcs_sysid", 255, 1, 255),
+            source=self.file)
+
+
+def parse_swarm(text: str, file: str = "<string>") -> SwarmConfig:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        found = re.search(r"line (\d+)", str(exc))
+        raise ConfigError(file, int(found.group(1)) if found else None, "<syntax>",
+                          str(exc)) from None
+    return _Reader(file, text).swarm(data)
+
+
+def load_swarm(path: str | Path) -> SwarmConfig:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(str(path), None, "<file>", exc.strerror or str(exc)) from None
+    return parse_swarm(text, str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+
+def sitl_identity(sysid: int) -> Identity:
+    """The simulator's identity for `sysid` (sitl/identity.py when present, else our table)."""
+    try:
+        from sitl import identity as table  # the simulator's contract table
+        return table_identity(table, sysid)
+    except (ImportError, AttributeError, KeyError, TypeError, ValueError):
+        hue = FALLBACK_HUES[(sysid - 1) % len(FALLBACK_HUES)]
+        lo, hi = (hue - FALLBACK_HUE_HALF_WIDTH) % 180, (hue + FALLBACK_HUE_HALF_WIDTH) % 180
+        return Identity((lo, hi), sysid if sysid < 50 else None)
+
+
+def table_identity(table: Any, sysid: int) -> Identity:
+    """Read sitl.identity's entry for sysid; accepts `hue_range(sysid)` or `IDENTITIES[sysid]`."""
+    if hasattr(table, "hue_range"):
+        lo, hi = table.hue_range(sysid)
+    else:
+        entry = table.IDENTITIES[sysid]
+        lo, hi = entry.hue_range if hasattr(entry, "hue_range") else entry["hue_range"]
+    return Identity((int(lo), int(hi)), sysid if sysid < 50 else None)
+
+
+def sitl_config(n: int, host: str = "127.0.0.1", formation: Formation | None = None,
+                gains: Gains | None = None, signing_key: bytes | None = None) -> SwarmConfig:
+    """`blimp-gs fly --sitl N`: blimp k (1..N) at udpout:host:14560+k, camera at
+    http://host:8600+k/stream.mjpg, the simulator's identities and the contract camera."""
+    if not 1 <= n <= 16:
+        raise ValueError(f"--sitl takes 1..16 blimps, got {n}")
+    blimps = tuple(
+        BlimpConfig(sysid=k, mavlink_url=f"udpout:{host}:{14560 + k}",
+                    camera=f"http://{host}:{8600 + k}/stream.mjpg",
+                    identity=sitl_identity(k), calibration=default_calibration())
+        for k in range(1, n + 1))
+    return SwarmConfig(blimps=blimps, formation=formation or Formation(),
+                       gains=gains or Gains(), signing_key=signing_key, source=f"--sitl {n}")

@@ -1,0 +1,375 @@
+"""Swarm roles and the leader switch of the paper ("Leader Switch Algorithm", Fig. 5) as explicit
+tables: the switch waits for mutual visibility between the current and the new leader, else a
+leader-selection error tells the operator to yaw the leader; the blimp not involved scans
+(SEARCHING: rotates) until it sees the new leader, then follows. Also the turn rule (next
+waypoint left -> blimp i+1, right -> i+2), leader search with a lost-leader alert, the switch
+assistant (beyond the paper) and the BLIMP_SWARM_ROLE content. Time is passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum, IntEnum
+
+
+class Role(IntEnum):
+    """BLIMP_ROLE of the dialect."""
+    IDLE = 0
+    LEADER = 1
+    FOLLOWER = 2
+    SEARCHING = 3
+
+
+class Side(Enum):
+    LEFT = "left"
+    RIGHT = "right"
+
+
+class AlertKind(Enum):
+    LEADER_SELECTION = "leader_selection"   # the paper's Fig. 4 error
+    LOST_LEADER = "lost_leader"             # a search ran past its timeout
+    SWITCH_REFUSED = "switch_refused"       # a request naming no blimp of the swarm
+
+
+@dataclass(frozen=True)
+class Alert:
+    kind: AlertKind
+    sysid: int          # the blimp it is about
+    text: str
+    since_s: float
+
+
+# "observer sees target": True when observer's camera has a recent detection of target.
+Sees = Callable[[int, int], bool]
+# "observer has a usable track of target" (bridged through short dropouts).
+Tracks = Callable[[int, int], bool]
+
+
+def turn_rule(order: tuple[int, ...], leader: int, side: Side) -> int:
+    """The paper's rule at waypoint j: next waypoint to the left -> blimp i+1, to the right ->
+    blimp i+2 (indices modulo the swarm order)."""
+    i = order.index(leader)
+    step = 1 if side is Side.LEFT else 2
+    return order[(i + step) % len(order)]
+
+
+def side_of(heading_rad: float, from_ne: tuple[float, float], to_ne: tuple[float, float]) -> Side:
+    """Which side of a heading (NED yaw, positive clockwise from north) a point lies on."""
+    dn, de = to_ne[0] - from_ne[0], to_ne[1] - from_ne[1]
+    cross = math.cos(heading_rad) * de - math.sin(heading_rad) * dn
+    return Side.RIGHT if cross > 0 else Side.LEFT
+
+
+class Phase(Enum):
+    STEADY = "steady"       # one leader, no switch asked for
+    PENDING = "pending"     # a new leader was asked for; waiting for mutual visibility
+
+
+class Event(Enum):
+    REQUEST = "request"
+    CANCEL = "cancel"
+    TICK = "tick"
+
+
+@dataclass
+class SwarmState:
+    order: tuple[int, ...]
+    leader: int
+    roles: dict[int, Role]
+    follows: dict[int, int]                 # whom each blimp follows / searches for (0: none)
+    phase: Phase = Phase.STEADY
+    pending: int = 0                        # requested new leader while PENDING
+    pending_source: str = ""
+    epoch: int = 0
+    search_since_s: dict[int, float] = field(default_factory=dict)
+    alerts: dict[tuple[AlertKind, int], Alert] = field(default_factory=dict)
+    log: list[str] = field(default_factory=list)
+
+
+# -- the leader-switch table: (phase, event, guard, action, next phase); first match wins ------
+
+def _g_always(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return True
+
+
+def _g_unknown(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return new not in s.order
+
+
+def _g_is_leader(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return new == s.leader
+
+
+def _g_mutual(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return sees(s.leader, s.pending) and sees(s.pending, s.leader)
+
+
+def _g_leader_blind(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return not sees(s.leader, s.pending)
+
+
+def _g_new_blind(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return not sees(s.pending, s.leader)
+
+
+SWITCH_TABLE = [
+    # a request naming no blimp of the swarm is refused, whatever the phase
+    (None, Event.REQUEST, _g_unknown, "refuse", None),
+    # asking for the blimp that already leads: nothing to do (and it cancels a pending switch)
+    (Phase.STEADY, Event.REQUEST, _g_is_leader, "nothing", Phase.STEADY),
+    (Phase.PENDING, Event.REQUEST, _g_is_leader, "cancel", Phase.STEADY),
+    # a new leader asked for: wait for mutual visibility (a later request replaces it)
+    (Phase.STEADY, Event.REQUEST, _g_always, "set_pending", Phase.PENDING),
+    (Phase.PENDING, Event.REQUEST, _g_always, "set_pending", Phase.PENDING),
+    (Phase.PENDING, Event.CANCEL, _g_always, "cancel", Phase.STEADY),
+    (Phase.STEADY, Event.CANCEL, _g_always, "nothing", Phase.STEADY),
+    # each tick: switch on mutual visibility, else tell the operator what blocks it
+    (Phase.PENDING, Event.TICK, _g_mutual, "switch", Phase.STEADY),
+    (Phase.PENDING, Event.TICK, _g_leader_blind, "error_leader_blind", Phase.PENDING),
+    (Phase.PENDING, Event.TICK, _g_new_blind, "error_new_blind", Phase.PENDING),
+    (Phase.STEADY, Event.TICK, _g_always, "nothing", Phase.STEADY),
+]
+
+
+# -- the per-blimp role table for blimps that are not the leader: (role, guard, next role) -------
+# guard inputs: has_track (a usable, bridged track of its target), sees (a recent detection)
+
+FOLLOW_TABLE = [
+    # following and the track holds (a short dropout is bridged by the Kalman filter)
+    (Role.FOLLOWER, lambda track, seen: track, Role.FOLLOWER),
+    # following but the track is gone: search for the target
+    (Role.FOLLOWER, lambda track, seen: not track, Role.SEARCHING),
+    # searching and the target is in view again: follow it at once
+    (Role.SEARCHING, lambda track, seen: seen, Role.FOLLOWER),
+    # searching and still nothing: keep rotating (the timeout raises an alert, not a role)
+    (Role.SEARCHING, lambda track, seen: not seen, Role.SEARCHING),
+]
+
+
+def follow_next(role: Role, has_track: bool, seen: bool) -> Role:
+    """The FOLLOW_TABLE row that matches (the table is complete)."""
+    return next(nxt for row_role, guard, nxt in FOLLOW_TABLE
+                if row_role is role and guard(has_track, seen))
+
+
+class Swarm:
+    """Roles, the leader switch and the searches of one swarm."""
+
+    def __init__(self, order: tuple[int, ...], leader: int, search_timeout_s: float = 20.0):
+        if leader not in order:
+            raise ValueError(f"leader {leader} is not in the swarm {order}")
+        self.search_timeout_s = search_timeout_s
+        roles = {s: (Role.LEADER if s == leader else Role.SEARCHING) for s in order}
+        follows = {s: (0 if s == leader else leader) for s in order}
+        self.s = SwarmState(order, leader, roles, follows)
+        for sysid in order:
+            if sysid != leader:
+                self.s.search_since_s[sysid] = 0.0
+
+    # -- queries ---------------------------------------------------------------------------------
+
+    @property
+    def leader(self) -> int:
+        return self.s.leader
+
+    def role(self, sysid: int) -> Role:
+        return self.s.roles[sysid]
+
+    def follows(self, sysid: int) -> int:
+        return self.s.follows[sysid]
+
+    @property
+    def pending(self) -> int:
+        return self.s.pending if self.s.phase is Phase.PENDING else 0
+
+    def alerts(self) -> list[Alert]:
+        return list(self.s.alerts.values())
+
+    # -- events ----------------------------------------------------------------------------------
+
+    def request_switch(self, new_leader: int, t_s: float, source: str = "operator") -> str:
+        """The operator (or the turn rule, or an accepted assistant proposal) asks for a new
+        leader. Returns the action taken."""
+        self.s.pending_source = source
+        return self._dispatch(Event.REQUEST, t_s, new_leader, None)
+
+    def cancel_switch(self, t_s: float) -> str:
+        return self._dispatch(Event.CANCEL, t_s, 0, None)
+
+    def tick(self, t_s: float, sees: Sees, tracks: Tracks | None = None) -> str:
+        """Advance the switch (mutual visibility) and every non-leader's role."""
+        action = self._dispatch(Event.TICK, t_s, 0, sees)
+        self._update_followers(t_s, sees, tracks or sees)
+        return action
+
+    def _dispatch(self, event: Event, t_s: float, new: int, sees: Sees | None) -> str:
+        for phase, ev, guard, action, nxt in SWITCH_TABLE:
+            if ev is event and (phase is None or phase is self.s.phase) and guard(self.s, new,
+                                                                                    sees):
+                getattr(self, "_a_" + action)(t_s, new)
+                if nxt is not None:
+                    self.s.phase = nxt
+                return action
+        raise AssertionError(f"no row for {self.s.phase} / {event}")  # the table is complete
+
+    # -- actions ---------------------------------------------------------------------------------
+
+    def _a_nothing(self, t_s: float, new: int) -> None:
+        pass
+
+    def _a_refuse(self, t_s: float, new: int) -> None:
+        self._raise(AlertKind.SWITCH_REFUSED, new, f"blimp {new} is not in the swarm", t_s)
+
+    def _a_set_pending(self, t_s: float, new: int) -> None:
+        self._clear(AlertKind.SWITCH_REFUSED)
+        if self.s.pending != new:
+            self._clear(AlertKind.LEADER_SELECTION)
+        self.s.pending = new
+        self.s.log.append(f"{t_s:.2f} switch to {new} asked ({self.s.pending_source})")
+
+    def _a_cancel(self, t_s: float, new: int) -> None:
+        self.s.log.append(f"{t_s:.2f} switch to {self.s.pending} cancelled")
+        self.s.pending = 0
+        self._clear(AlertKind.LEADER_SELECTION)
+
+    def _a_error_leader_blind(self, t_s: float, new: int) -> None:
+        old, target = self.s.leader, self.s.pending
+        self._raise(AlertKind.LEADER_SELECTION, old,
+                    f"blimp {old} cannot see blimp {target}: yaw the leader to bring it into "
+                    f"view", t_s)
+
+    def _a_error_new_blind(self, t_s: float, new: int) -> None:
+        old, target = self.s.leader, self.s.pending
+        self._raise(AlertKind.LEADER_SELECTION, target,
+                    f"blimp {target} cannot see blimp {old}: wait until it finds the leader, or "
+                    f"choose another", t_s)
+
+    def _a_switch(self, t_s: float, new: int) -> None:
+        old, new = self.s.leader, self.s.pending
+        self.s.leader = new
+        self.s.pending = 0
+        self.s.epoch = (self.s.epoch + 1) & 0xFFFF
+        self._clear(AlertKind.LEADER_SELECTION)
+        for sysid in self.s.order:
+            if sysid == new:
+                self.s.roles[sysid], self.s.follows[sysid] = Role.LEADER, 0
+                self.s.search_since_s.pop(sysid, None)
+                self._clear(AlertKind.LOST_LEADER, sysid)
+            elif sysid == old:
+                # it sees the new leader (mutual visibility): it follows at once
+                self.s.roles[sysid], self.s.follows[sysid] = Role.FOLLOWER, new
+            else:
+                # the blimp not involved: follows if it already sees the new leader, else scans;
+                # the follow table decides at the next tick
+                self.s.roles[sysid], self.s.follows[sysid] = Role.SEARCHING, new
+                self.s.search_since_s[sysid] = t_s
+                self._clear(AlertKind.LOST_LEADER, sysid)
+        self.s.log.append(f"{t_s:.2f} leader {old} -> {new} (epoch {self.s.epoch})")
+
+    def _update_followers(self, t_s: float, sees: Sees, tracks: Tracks) -> None:
+        for sysid in self.s.order:
+            role = self.s.roles[sysid]
+            if role not in (Role.FOLLOWER, Role.SEARCHING):
+                continue
+            target = self.s.follows[sysid]
+            has_track, seen = tracks(sysid, target), sees(sysid, target)
+            nxt = follow_next(role, has_track, seen)
+            if nxt is Role.SEARCHING and role is Role.FOLLOWER:
+                self.s.search_since_s[sysid] = t_s
+                self.s.log.append(f"{t_s:.2f} blimp {sysid} lost blimp {target}: searching")
+            elif nxt is Role.FOLLOWER and role is Role.SEARCHING:
+                self.s.search_since_s.pop(sysid, None)
+                self._clear(AlertKind.LOST_LEADER, sysid)
+                self.s.log.append(f"{t_s:.2f} blimp {sysid} sees blimp {target}: following")
+            self.s.roles[sysid] = nxt
+            if nxt is Role.SEARCHING:
+                since = self.s.search_since_s.setdefault(sysid, t_s)
+                if t_s - since >= self.search_timeout_s:
+                    self._raise(AlertKind.LOST_LEADER, sysid,
+                                f"blimp {sysid} lost its leader (blimp {target}): searching for "
+                                f"{t_s - since:.0f} s", since + self.search_timeout_s)
+
+    # -- alerts ----------------------------------------------------------------------------------
+
+    def _raise(self, kind: AlertKind, sysid: int, text: str, t_s: float) -> None:
+        key = (kind, sysid) if kind is not AlertKind.LEADER_SELECTION else (kind, 0)
+        old = self.s.alerts.get(key)
+        self.s.alerts[key] = Alert(kind, sysid, text, old.since_s if old and old.sysid == sysid
+                                   else t_s)
+
+    def _clear(self, kind: AlertKind, sysid: int | None = None) -> None:
+        for key in list(self.s.alerts):
+            if key[0] is kind and (sysid is None or self.s.alerts[key].sysid == sysid):
+                del self.s.alerts[key]
+
+    # -- BLIMP_SWARM_ROLE --------------------------------------------------------------------------
+
+    def role_message(self, time_ms: int) -> dict:
+        """Keyword arguments of the dialect's blimp_swarm_role_encode."""
+        order = self.s.order[:16]
+        pad = [0] * (16 - len(order))
+        return dict(time_ms=time_ms & 0xFFFFFFFF, epoch=self.s.epoch,
+                    leader_sysid=self.s.leader, count=len(order),
+                    sysid=list(order) + pad,
+                    role=[int(self.s.roles[s]) for s in order] + pad,
+                    follows=[self.s.follows[s] for s in order] + pad,
+                    pending_leader_sysid=self.pending)
+
+
+@dataclass(frozen=True)
+class Proposal:
+    new_leader: int
+    side: Side
+    since_s: float
+    text: str
+
+
+class SwitchAssistant:
+    """Beyond the paper: proposes the turn-rule switch when the operator's commanded turn
+    becomes sharp (|yaw command| above a fraction of full scale, or the leader's measured yaw
+    rate above a rate, held for hold_s). The UI accepts (-> request_switch) or ignores it
+    (quiet for cooldown_s)."""
+
+    def __init__(self, turn_rate_rad_s: float = 0.35, command_fraction: float = 0.6,
+                 hold_s: float = 1.0, cooldown_s: float = 10.0):
+        self.turn_rate_rad_s = turn_rate_rad_s
+        self.command_fraction = command_fraction
+        self.hold_s = hold_s
+        self.cooldown_s = cooldown_s
+        self.sharp_since: float | None = None
+        self.sharp_sign = 0.0
+        self.quiet_until = -math.inf
+        self.proposal: Proposal | None = None
+
+    def update(self, t_s: float, order: tuple[int, ...], leader: int, yaw_command_fraction: float,
+               leader_yaw_rate_rad_s: float | None = None) -> Proposal | None:
+        rate = leader_yaw_rate_rad_s if leader_yaw_rate_rad_s is not None else 0.0
+        sharp_cmd = abs(yaw_command_fraction) >= self.command_fraction
+        sharp_rate = abs(rate) >= self.turn_rate_rad_s
+        sign = math.copysign(1.0, yaw_command_fraction if sharp_cmd else rate)
+        if not (sharp_cmd or sharp_rate):
+            self.sharp_since, self.proposal = None, None
+            return None
+        if self.sharp_since is None or sign != self.sharp_sign:
+            self.sharp_since, self.sharp_sign = t_s, sign
+        if self.proposal is not None and self.proposal.new_leader == leader:
+            self.proposal = None  # it was accepted: that blimp leads now
+        if (self.proposal is None and t_s - self.sharp_since >= self.hold_s
+                and t_s >= self.quiet_until and len(order) > 1):
+            side = Side.RIGHT if sign > 0 else Side.LEFT
+            new = turn_rule(order, leader, side)
+            self.proposal = Proposal(new, side, t_s,
+                                     f"sharp {side.value} turn: hand the lead to blimp {new}?")
+        return self.proposal
+
+    def ignore(self, t_s: float) -> None:
+        self.proposal = None
+        self.quiet_until = t_s + self.cooldown_s
+
+    def accept(self, t_s: float) -> Proposal | None:
+        """The operator takes the proposal: the caller requests the switch it names."""
+        proposal, self.proposal = self.proposal, None
+        self.quiet_until = t_s + self.cooldown_s
+        return proposal

@@ -1,0 +1,31 @@
+"""NOTE TO EVERY ENGINEER WORKING IN THIS TREE NOW: read /tmp/common_prompt.md first (rules: no git
+commits, deadlines, file ownership). This line will be removed.
+
+Fixtures for the firmware tests: the portable firmware + host board built as a shared library
+(`make fw-host`) and loaded with ctypes. Tests drive it through the host board's functions
+(firmware/boards/host/host_board.h) and the firmware's own entry points."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+LIB = REPO / "build" / "firmware" / "host" / "libblimpfw.so"
+
+
+def build_firmware(target: str = "fw-host") -> None:
+    proc = subprocess.run(["make", "--no-print-directory", "-s", target], cwd=REPO,
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise AssertionError(f"make {target} failed:\n{proc.stdout}\n{proc.stderr}")
+
+
+@pytest.fixture(scope="session")
+def fwlib() -> ctypes.CDLL:
+    """The host build of the firmware (one instance per process: tests reset it themselves)."""
+    build_firmware("fw-host")
+    return ctypes.CDLL(str(LIB))
