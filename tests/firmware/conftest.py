@@ -8,13 +8,16 @@ Fixtures for the firmware tests: the portable firmware + host board built as a s
 from __future__ import annotations
 
 import ctypes
+import os
 import subprocess
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-LIB = REPO / "build" / "firmware" / "host" / "libblimpfw.so"
+# BLIMP_FW_VARIANT=host-san runs the same tests on the ASan + UBSan build (test_sanitized.py).
+VARIANT = os.environ.get("BLIMP_FW_VARIANT", "host")
+LIB = REPO / "build" / "firmware" / VARIANT / "libblimpfw.so"
 
 
 def build_firmware(target: str = "fw-host") -> None:
@@ -27,5 +30,5 @@ def build_firmware(target: str = "fw-host") -> None:
 @pytest.fixture(scope="session")
 def fwlib() -> ctypes.CDLL:
     """The host build of the firmware (one instance per process: tests reset it themselves)."""
-    build_firmware("fw-host")
+    build_firmware("fw-san" if VARIANT == "host-san" else "fw-host")
     return ctypes.CDLL(str(LIB))
