@@ -88,13 +88,15 @@ bool alt_kf_predict(alt_kf_state_t *s, const alt_kf_params_t *p, float accel_up_
 alt_kf_result_t alt_kf_update_range(alt_kf_state_t *s, const alt_kf_params_t *p,
                                     const alt_kf_range_t *in);
 
-/* The whole step: predict, then fuse `range` when it is not NULL (a new reading arrived).
- * Returns the reading's result, or ALT_KF_ACCEPTED when range is NULL. */
+/* Input of one whole step. */
 typedef struct {
     float accel_up_m_s2;     /* [m/s^2] up positive, gravity removed */
     bool has_range;          /* a new reading arrived this step */
     alt_kf_range_t range;    /* the reading (used when has_range) */
 } alt_kf_input_t;
+
+/* The whole step: predict over dt_s, then fuse in->range when in->has_range. Returns the
+ * reading's result, or ALT_KF_ACCEPTED when there was no reading. */
 alt_kf_result_t alt_kf_update(alt_kf_state_t *s, const alt_kf_params_t *p,
                               const alt_kf_input_t *in, float dt_s);
 

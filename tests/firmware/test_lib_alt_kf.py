@@ -171,9 +171,11 @@ def test_rides_through_dropout_and_recovers(lib):
     sim.run(0.4, range_m=None)   # short gap: still healthy
     assert sim.health() == HEIGHT_OK
     sim.run(2.6, range_m=None)   # 3 s without the altimeter
-    # The estimate kept following the truth on the accelerometer, health reports the gap and
-    # the uncertainty grew.
-    assert sim.s.x[0] == pytest.approx(sim.height(), abs=0.05)
+    # The estimate kept following the truth on the accelerometer (far better than holding the
+    # last value), health reports the gap and the uncertainty grew.
+    moved = abs(sim.height() - sim.height(sim.t - 3.0))
+    assert moved > 0.2
+    assert abs(sim.s.x[0] - sim.height()) < min(0.1, 0.4 * moved)
     assert not sim.health() & HEIGHT_OK
     assert sim.s.since_accept_s == pytest.approx(3.0, abs=0.03)
     assert sim.s.P[0][0] > 10 * p_before

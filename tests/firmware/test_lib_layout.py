@@ -225,3 +225,20 @@ def test_c_defaults_match_params_table(lib):
     for name, value in cases:
         assert table[name] == pytest.approx(value, rel=1e-4, abs=1e-6), name
     assert pit.out_min == -pit.out_max and hgt.out_min == -hgt.out_max
+
+
+def test_health_bits_match_dialect(dialect):
+    # The lib's health bits (att_filter.h, alt_kf.h) are the dialect's BLIMP_ESTIMATOR_HEALTH.
+    header = {}
+    for name in ("att_filter.h", "alt_kf.h"):
+        for line in (REPO / "firmware" / "lib" / name).read_text().splitlines():
+            if line.startswith("#define") and "_HEALTH_" in line:
+                _, macro, value = line.split()[:3]
+                header[macro] = int(value.rstrip("u"), 16)
+    assert header == {
+        "ATT_FILTER_HEALTH_OK": dialect.BLIMP_ESTIMATOR_ATTITUDE_OK,
+        "ALT_KF_HEALTH_HEIGHT_OK": dialect.BLIMP_ESTIMATOR_HEIGHT_OK,
+        "ALT_KF_HEALTH_OUT_OF_RANGE": dialect.BLIMP_ESTIMATOR_ALTIMETER_OUT_OF_RANGE,
+        "ALT_KF_HEALTH_REJECTED": dialect.BLIMP_ESTIMATOR_ALTIMETER_REJECTED,
+        "ALT_KF_HEALTH_STUCK": dialect.BLIMP_ESTIMATOR_ALTIMETER_STUCK,
+    }
