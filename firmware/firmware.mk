@@ -62,3 +62,6 @@ $(FW_BUILD)/sitl/libblimpfw_sitl.so: $(FW_SITL_SRCS) $(FW_HEADERS) $(DIALECT_STA
 
 .PHONY: fw-sitl
 fw-sitl: dialect $(FW_BUILD)/sitl/libblimpfw_sitl.so
+
+# The STM32F405 flight image (make firmware): rules in the board's folder.
+include $(FW_DIR)/boards/stm32f405/board.mk

@@ -1,10 +1,8 @@
-"""Generate the firmware's parameter table from firmware/params.toml (STYLE.md: parameters defined once).
-
-Writes <out>/params_table.h (ids PARAM_<NAME>, the const table, a hash of names and types that the
-stored block carries) and <out>/params.json (the same list for the ground station). Refuses, naming
-the file and the parameter: a name over 16 characters, duplicates, unknown keys or types, a default
-outside [min, max]. Usage: gen_params.py PARAMS_TOML OUT_DIR
-"""
+"""Generate the parameter table from firmware/params.toml (STYLE.md: parameters defined once):
+<out>/params_table.h (ids PARAM_<NAME>, the const table, the hash of names and types a stored block
+carries) and <out>/params.json (for the ground station). Refuses, naming the file and parameter, a
+name over 16 characters, duplicates, unknown keys or types, a default outside [min, max].
+Usage: gen_params.py PARAMS_TOML OUT_DIR"""
 
 from __future__ import annotations
 
@@ -59,7 +57,11 @@ def validate(doc: dict) -> list[dict]:
     seen: set[str] = set()
     out = []
     for index, entry in enumerate(entries, start=1):
-        label = f"param #{index} ({entry.get('name', '?')!r})" if isinstance(entry, dict) else f"param #{index}"
+        label = (
+            f"param #{index} ({entry.get('name', '?')!r})"
+            if isinstance(entry, dict)
+            else f"param #{index}"
+        )
         try:
             if not isinstance(entry, dict):
                 raise ParamError("is not a table")
@@ -73,7 +75,9 @@ def validate(doc: dict) -> list[dict]:
             if len(name) > NAME_MAX:
                 raise ParamError(f"name is {len(name)} characters, over the limit of {NAME_MAX}")
             if not NAME_RE.match(name):
-                raise ParamError("name must be upper case letters, digits and '_', starting with a letter")
+                raise ParamError(
+                    "name must be upper case letters, digits and '_', starting with a letter"
+                )
             if name in seen:
                 raise ParamError("duplicate name")
             seen.add(name)
@@ -97,8 +101,18 @@ def validate(doc: dict) -> list[dict]:
             description = _text(entry["description"], "description")
         except ParamError as exc:
             raise ParamError(f"{label}: {exc}") from None
-        out.append({"index": index - 1, "name": name, "type": ptype, "default": default,
-                    "min": lo, "max": hi, "unit": unit, "description": description})
+        out.append(
+            {
+                "index": index - 1,
+                "name": name,
+                "type": ptype,
+                "default": default,
+                "min": lo,
+                "max": hi,
+                "unit": unit,
+                "description": description,
+            }
+        )
     return out
 
 
@@ -147,14 +161,15 @@ def render_header(params: list[dict], source: str) -> str:
         f"    PARAM_COUNT = {len(params)}",
         "} param_id_t;",
         "",
-        "typedef enum { PARAM_TYPE_FLOAT = 0, PARAM_TYPE_INT32 = 1, PARAM_TYPE_UINT8 = 2 } param_type_t;",
+        "typedef enum { PARAM_TYPE_FLOAT = 0, PARAM_TYPE_INT32 = 1, PARAM_TYPE_UINT8 = 2 }",
+        "    param_type_t;",
         "",
         "typedef struct {",
         "    char name[17];            /* up to 16 characters + NUL */",
         "    param_type_t type;",
         "    float default_value;      /* int types: exact integers (|v| <= 2^24) */",
         "    float min, max;           /* inclusive limits */",
-        "    const char *unit;         /* SI unit, \"\" for none */",
+        '    const char *unit;         /* SI unit, "" for none */',
         "    const char *description;",
         "} param_def_t;",
         "",
@@ -170,17 +185,26 @@ def render_header(params: list[dict], source: str) -> str:
         lines.append(
             f"    [PARAM_{p['name']}] = {{{_c_string(p['name'])}, {TYPES[p['type']][0]}, "
             f"{_c_float(p['default'])}, {_c_float(p['min'])}, {_c_float(p['max'])}, "
-            f"{_c_string(p['unit'])},\n        {_c_string(p['description'])}}},")
+            f"{_c_string(p['unit'])},\n        {_c_string(p['description'])}}},"
+        )
     lines += ["};", "#endif", ""]
     return "\n".join(lines)
 
 
 def render_json(params: list[dict]) -> str:
-    doc = {"table_hash": f"0x{table_hash(params):08X}", "count": len(params),
-           "params": [dict(p, default=(int(p["default"]) if p["type"] != "float" else p["default"]),
-                           min=(int(p["min"]) if p["type"] != "float" else p["min"]),
-                           max=(int(p["max"]) if p["type"] != "float" else p["max"]))
-                      for p in params]}
+    doc = {
+        "table_hash": f"0x{table_hash(params):08X}",
+        "count": len(params),
+        "params": [
+            dict(
+                p,
+                default=(int(p["default"]) if p["type"] != "float" else p["default"]),
+                min=(int(p["min"]) if p["type"] != "float" else p["min"]),
+                max=(int(p["max"]) if p["type"] != "float" else p["max"]),
+            )
+            for p in params
+        ],
+    }
     return json.dumps(doc, indent=1) + "\n"
 
 

@@ -12,10 +12,14 @@
 #include "hal/storage.h"
 #include "hal/system.h"
 #include "commander.h"
+#include "hil.h"
 #include "params.h"
 #include "vehicle.h"
 
 #define MAVLINK_COMM_NUM_BUFFERS HAL_SERIAL_PORTS
+/* Every signed sender (ground station, and each peer blimp heard on a shared radio) takes a stream
+ * slot; when they are full a new stream, such as the ground station after our reboot, is refused. */
+#define MAVLINK_MAX_SIGNING_STREAMS 32
 #include <blimp/mavlink.h>
 
 _Static_assert(LINK_SEVERITY_EMERGENCY == MAV_SEVERITY_EMERGENCY && LINK_SEVERITY_DEBUG == MAV_SEVERITY_DEBUG &&
@@ -31,10 +35,13 @@ _Static_assert((int)VEHICLE_MODE_FOLLOWER == (int)BLIMP_SETPOINT_MODE_FOLLOWER, 
 #define LINK_SAVE_RETRY_US 5000000u            /* after a failed save */
 #define LINK_REBOOT_DELAY_US 100000u           /* lets the COMMAND_ACK leave before rebooting */
 #define LINK_REFUSAL_TEXT_US 1000000u          /* at most one STATUSTEXT per second for refusals */
+#define LINK_PORT_IDLE_US 5000000u             /* telemetry streams on the wired port only while it hears
+                                                  a frame at least this often (signing costs time) */
 /* Signing timestamps [10 us]. The stored timestamp is kept at most half a margin behind the one in
  * use; a boot starts a whole margin above the stored one, so it never goes backwards. */
 #define LINK_TS_MARGIN 1000000u                /* 10 s */
 #define LINK_TS_PER_US 10u                     /* 1 timestamp unit = 10 us */
+#define LINK_TS_LIMIT (1ull << 47)             /* highest accepted initial timestamp: year 2459 */
 #define LINK_SIGNING_MAGIC 0x47495342u         /* "BSIG" */
 #define LINK_SIGNING_VERSION 1u
 #define LINK_ZERO_RANGE_MIN_M 0.04f            /* DISTANCE_SENSOR limits when ALT_RNG_* are absent */
@@ -69,6 +76,8 @@ static struct {
     bool params_dirty;
     uint64_t params_changed_us, params_retry_us;
     param_list_t list[HAL_SERIAL_PORTS];
+    bool heard[HAL_SERIAL_PORTS];    /* a frame with a good CRC arrived on the port ... */
+    uint64_t heard_us[HAL_SERIAL_PORTS]; /* ... last at this time */
     float range_min_m, range_max_m;
     /* signing */
     bool keyed;                      /* a key is in force (library verifies, we sign) */
@@ -322,16 +331,23 @@ static void load_signing(void)
     L.ts_stored = L.ts_floor;
     L.signing.timestamp = L.keyed ? L.ts_floor + LINK_TS_MARGIN : 0;
     L.ts_base = L.signing.timestamp - L.now_us / LINK_TS_PER_US;
-    L.signing.flags = MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;
+    /* Locked: we hold no key we trust, so say so by sending unsigned. */
+    L.signing.flags = L.locked ? 0u : MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;
     attach_signing(L.keyed);
 }
 
-/* Keep the signing clock running and the stored timestamp within half a margin of it. */
-static void signing_tick(void)
+/* The signing clock runs with now_us; a ground station ahead of it moves it forward. */
+static void signing_clock_sync(void)
 {
     uint64_t clock = signing_clock();
     if (L.signing.timestamp < clock) L.signing.timestamp = clock;
-    else L.ts_base += L.signing.timestamp - clock; /* a ground station ahead of us: follow it */
+    else L.ts_base += L.signing.timestamp - clock;
+}
+
+/* ... and the stored timestamp stays within half a margin of the one in use. */
+static void signing_tick(void)
+{
+    signing_clock_sync();
     if (L.keyed && !L.locked && L.signing.timestamp > L.ts_stored + LINK_TS_MARGIN / 2u) (void)save_signing();
 }
 
@@ -359,14 +375,20 @@ static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, boo
         refusal_text(port, "SETUP_SIGNING refused: sign it with the current key");
         return;
     }
+    if (s.initial_timestamp >= LINK_TS_LIMIT) { /* would wrap the 48-bit signature timestamp */
+        L.stats.signing_refused++;
+        send_statustext_port(port, MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: timestamp out of range");
+        return;
+    }
     bool clear = true;
     for (int k = 0; k < 32; k++) clear = clear && s.secret_key[k] == 0u;
     memset(&L.streams, 0, sizeof L.streams);
     memcpy(L.signing.secret_key, s.secret_key, sizeof s.secret_key);
-    if (s.initial_timestamp > L.signing.timestamp) L.signing.timestamp = s.initial_timestamp;
-    signing_tick();
+    if (s.initial_timestamp > L.signing.timestamp) L.signing.timestamp = s.initial_timestamp; /* never back */
+    signing_clock_sync();
     L.keyed = !clear;
     L.locked = false;
+    L.signing.flags = MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;
     attach_signing(L.keyed);
     L.stats.signing_setups++;
     bool saved = save_signing();
@@ -520,7 +542,8 @@ static void handle(uint8_t port, const mavlink_message_t *msg, bool authenticate
     }
     if (!authenticated) { /* only with a locked key store: nothing else passes the library */
         L.stats.rx_refused++;
-        if (msg->msgid == MAVLINK_MSG_ID_BLIMP_SETPOINT) commander_count_rejected_setpoint();
+        if (msg->msgid == MAVLINK_MSG_ID_BLIMP_SETPOINT && mavlink_msg_blimp_setpoint_get_target_system(msg) == L.sysid)
+            commander_count_rejected_setpoint();
         return;
     }
     switch (msg->msgid) {
@@ -530,7 +553,7 @@ static void handle(uint8_t port, const mavlink_message_t *msg, bool authenticate
     case MAVLINK_MSG_ID_PARAM_REQUEST_READ:
     case MAVLINK_MSG_ID_PARAM_SET: handle_param(port, msg); break;
     case MAVLINK_MSG_ID_BLIMP_SWARM_ROLE: commander_link_activity(L.now_us); break;
-    default: break; /* not ours to act on */
+    default: (void)hil_handle_message(port, msg, L.now_us); break; /* HIL inputs, else not ours */
     }
 }
 
@@ -542,8 +565,9 @@ static void rejected(uint8_t port, const mavlink_message_t *msg, uint8_t signing
         L.stats.rx_replay++;
     else L.stats.rx_bad_signature++;
     L.drop_window_bad++;
-    if (msg->msgid == MAVLINK_MSG_ID_BLIMP_SETPOINT) commander_count_rejected_setpoint();
-    if (msg->msgid == MAVLINK_MSG_ID_SETUP_SIGNING) {
+    if (msg->msgid == MAVLINK_MSG_ID_BLIMP_SETPOINT && mavlink_msg_blimp_setpoint_get_target_system(msg) == L.sysid)
+        commander_count_rejected_setpoint();
+    if (msg->msgid == MAVLINK_MSG_ID_SETUP_SIGNING && mavlink_msg_setup_signing_get_target_system(msg) == L.sysid) {
         L.stats.signing_refused++;
         refusal_text(port, "SETUP_SIGNING refused: sign it with the current key");
     }
@@ -568,6 +592,8 @@ static void receive(uint8_t port)
                 L.drop_window_bad++;
                 continue;
             }
+            L.heard[port] = true;
+            L.heard_us[port] = L.now_us;
             uint8_t sig = (uint8_t)L.signing.last_status;
             if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
                 rejected(port, &rx_msg, sig);
@@ -605,11 +631,21 @@ static void read_params(void)
     L.range_max_m = hi >= 0 ? param_get((param_id_t)hi) : LINK_ZERO_RANGE_MAX_M;
 }
 
+/* Heartbeats go out on every port; the telemetry streams on the radio, and on another port while
+ * someone there talks to us. */
+static bool streams_to(uint8_t port, int what)
+{
+    if (what == TEL_HEARTBEAT || port == HAL_SERIAL_RADIO) return true;
+    return L.heard[port] && (int64_t)(L.now_us - L.heard_us[port]) < (int64_t)LINK_PORT_IDLE_US;
+}
+
 static void send_due_telemetry(void)
 {
     for (int k = 0; k < TEL_COUNT; k++) {
         if (!L.period_us[k] || (int64_t)(L.now_us - L.due_us[k]) < 0) continue;
-        for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) send_telemetry(p, k);
+        for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
+            if (streams_to(p, k)) send_telemetry(p, k);
+        }
         if (k == TEL_STATE) vehicle_reset_loop_time_max();
         L.due_us[k] += L.period_us[k];
         if ((int64_t)(L.now_us - L.due_us[k]) >= 0) L.due_us[k] = L.now_us + L.period_us[k]; /* fell behind */

@@ -13,6 +13,7 @@
 #include "hal/battery.h"
 #include "hal/clock.h"
 #include "hal/rotors.h"
+#include "hil.h"
 #include "link.h"
 #include "params.h"
 #include "vehicle_write.h"
@@ -124,6 +125,7 @@ void fw_init(uint64_t now_us)
     estimator_reset(&fw.est);
     control_reset(&fw.ctl);
     failsafe_reset(&fw.fs);
+    hil_reset();
     link_init(now_us);
     fw.last_us = now_us;
 }

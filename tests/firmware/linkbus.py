@@ -1,9 +1,7 @@
-"""A ground station on the host board's serial ports, for the link and parameter tests.
-
-pymavlink (our generated dialect) encodes what the ground station sends, signed or not; the bytes go
-into the firmware through host_serial_inject, the firmware runs (fw_step when the main loop is
-built, else link_update alone), and what it sent comes back through host_serial_take, parsed by
-pymavlink. Time is simulated: `step()` advances the host clock.
+"""A ground station on the host board's serial ports, for the link and parameter tests: pymavlink
+(our dialect) encodes what it sends, signed or not; the bytes go in through host_serial_inject, the
+firmware runs (fw_step, or link_update alone before the main loop existed), and what it sent comes
+back through host_serial_take, parsed by pymavlink. Time is simulated: `step()` advances it.
 """
 
 from __future__ import annotations
@@ -20,14 +18,29 @@ KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(range(101, 133))
 HOST_SERIAL_BUF = 8192
 
-STATS_FIELDS = ["rx_packets", "rx_bad_crc", "rx_bad_signature", "rx_unsigned", "rx_replay",
-                "rx_refused", "setpoints", "commands", "param_sets_ok", "param_sets_refused",
-                "signing_setups", "signing_refused", "tx_packets", "tx_dropped", "params_saved",
-                "signing_saved"]
+STATS_FIELDS = [
+    "rx_packets",
+    "rx_bad_crc",
+    "rx_bad_signature",
+    "rx_unsigned",
+    "rx_replay",
+    "rx_refused",
+    "setpoints",
+    "commands",
+    "param_sets_ok",
+    "param_sets_refused",
+    "signing_setups",
+    "signing_refused",
+    "tx_packets",
+    "tx_dropped",
+    "params_saved",
+    "signing_saved",
+]
 
 
 class LinkStats(ctypes.Structure):
     """Mirror of link_stats_t (firmware/modules/link.h): every field a uint32_t."""
+
     _fields_ = [(name, ctypes.c_uint32) for name in STATS_FIELDS]
 
 
@@ -76,8 +89,13 @@ def has_main_loop(lib: ctypes.CDLL) -> bool:
     return hasattr(lib, "fw_init") and hasattr(lib, "fw_step")
 
 
-def gcs(dialect, key: bytes | None = None, timestamp: int = TS_2026, sysid: int = GCS_SYSID,
-        link_id: int = 0):
+def gcs(
+    dialect,
+    key: bytes | None = None,
+    timestamp: int = TS_2026,
+    sysid: int = GCS_SYSID,
+    link_id: int = 0,
+):
     """A pymavlink sender; signs every frame when given a key."""
     mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=GCS_COMPID)
     if key is not None:
@@ -91,15 +109,16 @@ def gcs(dialect, key: bytes | None = None, timestamp: int = TS_2026, sysid: int 
 @dataclass
 class Blimp:
     """One host-board firmware instance seen from the ground station."""
+
     lib: ctypes.CDLL
     dialect: object
     now_us: int = 0
     dt_us: int = 10_000
-    rx_key: bytes | None = None        # key to verify the blimp's output with (None: no check)
+    rx_key: bytes | None = None  # key to verify the blimp's output with (None: no check)
     parsers: dict = field(default_factory=dict)
-    seen_reboots: int = 0
+    pending: dict = field(default_factory=lambda: {RADIO: bytearray(), WIRED: bytearray()})
 
-    def boot(self, erase: bool = True) -> "Blimp":
+    def boot(self, erase: bool = True) -> Blimp:
         """Power on; erase=False keeps the host storage (a reboot)."""
         if erase:
             self.lib.host_board_reset()
@@ -112,6 +131,7 @@ class Blimp:
             self.lib.commander_reset()
             self.lib.link_init(self.now_us)
         self.parsers = {}
+        self.pending = {RADIO: bytearray(), WIRED: bytearray()}
         return self
 
     def step(self, seconds: float = 0.0, steps: int | None = None) -> None:
@@ -122,6 +142,8 @@ class Blimp:
             self.now_us += self.dt_us
             self.lib.host_set_time_us(self.now_us)
             run(self.now_us)
+            for port in (RADIO, WIRED):  # as a ground station reads its serial port: all the time
+                self.pending[port] += self._drain(port)
 
     def inject(self, data: bytes, port: int = RADIO) -> None:
         """Bytes from the ground station; runs iterations while the receive buffer is full."""
@@ -138,7 +160,7 @@ class Blimp:
         self.inject(b"".join(msgs), port)
         self.step(steps=steps)
 
-    def take(self, port: int = RADIO) -> bytes:
+    def _drain(self, port: int) -> bytes:
         out = bytearray()
         buf = ctypes.create_string_buffer(HOST_SERIAL_BUF)
         while True:
@@ -146,6 +168,12 @@ class Blimp:
             if n == 0:
                 return bytes(out)
             out += buf.raw[:n]
+
+    def take(self, port: int = RADIO) -> bytes:
+        """Every byte the blimp sent on a port since the last take."""
+        out = bytes(self.pending[port]) + self._drain(port)
+        self.pending[port] = bytearray()
+        return out
 
     def parser(self, port: int):
         if port not in self.parsers:
@@ -183,16 +211,33 @@ def texts(msgs: list) -> list[str]:
     return [m.text for m in of_type(msgs, "STATUSTEXT")]
 
 
-def setpoint(dialect, mav, target: int = 1, mode: int | None = None, force_x_n: float = 0.1,
-             force_z_n: float = -0.05, torque_z_nm: float = 0.01, pitch_rad: float = 0.0,
-             height_m: float = 1.5, seq: int = 0) -> bytes:
+def setpoint(
+    dialect,
+    mav,
+    target: int = 1,
+    mode: int | None = None,
+    force_x_n: float = 0.1,
+    force_z_n: float = -0.05,
+    torque_z_nm: float = 0.01,
+    pitch_rad: float = 0.0,
+    height_m: float = 1.5,
+    seq: int = 0,
+) -> bytes:
     mode = dialect.BLIMP_SETPOINT_MODE_OPERATOR if mode is None else mode
-    return mav.blimp_setpoint_encode(1000, target, 1, mode, force_x_n, force_z_n, torque_z_nm,
-                                     pitch_rad, height_m, seq).pack(mav)
+    return mav.blimp_setpoint_encode(
+        1000, target, 1, mode, force_x_n, force_z_n, torque_z_nm, pitch_rad, height_m, seq
+    ).pack(mav)
 
 
-def command(dialect, mav, cmd: int, p1: float = 0.0, p2: float = 0.0, target: int = 1,
-            params: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)) -> bytes:
+def command(
+    dialect,
+    mav,
+    cmd: int,
+    p1: float = 0.0,
+    p2: float = 0.0,
+    target: int = 1,
+    params: tuple = (0.0, 0.0, 0.0, 0.0, 0.0),
+) -> bytes:
     return mav.command_long_encode(target, 1, cmd, 0, p1, p2, *params).pack(mav)
 
 
@@ -205,8 +250,9 @@ def setup_signing(mav, key: bytes, timestamp: int = TS_2026, target: int = 1) ->
 
 
 def heartbeat(dialect, mav) -> bytes:
-    return mav.heartbeat_encode(dialect.MAV_TYPE_GCS, dialect.MAV_AUTOPILOT_INVALID, 0, 0,
-                                dialect.MAV_STATE_ACTIVE).pack(mav)
+    return mav.heartbeat_encode(
+        dialect.MAV_TYPE_GCS, dialect.MAV_AUTOPILOT_INVALID, 0, 0, dialect.MAV_STATE_ACTIVE
+    ).pack(mav)
 
 
 def signature_timestamp(frame: bytes) -> int:

@@ -55,8 +55,15 @@ def pick(ptype: str) -> dict:
 
 # ---- the generator ----
 
-GOOD = {"name": "GOOD_ONE", "type": "float", "default": 1.0, "min": 0.0, "max": 2.0, "unit": "m",
-        "description": "A fine parameter."}
+GOOD = {
+    "name": "GOOD_ONE",
+    "type": "float",
+    "default": 1.0,
+    "min": 0.0,
+    "max": 2.0,
+    "unit": "m",
+    "description": "A fine parameter.",
+}
 
 
 def toml_entry(entry: dict) -> str:
@@ -97,8 +104,9 @@ GEN_REFUSALS = [
 def test_generator_refuses(tmp_path, case, entries, needle):
     src = tmp_path / "bad_params.toml"
     src.write_text("".join(toml_entry(e) for e in entries))
-    proc = subprocess.run([sys.executable, str(GEN), str(src), str(tmp_path / "out")],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, str(GEN), str(src), str(tmp_path / "out")], capture_output=True, text=True
+    )
     assert proc.returncode != 0
     assert str(src) in proc.stderr and needle in proc.stderr
     assert entries[-1]["name"] in proc.stderr
@@ -120,18 +128,19 @@ def test_generator_output_matches_the_toml_and_the_firmware(blimp):
 
 # ---- checked writes ----
 
+
 def _fraction(i: dict) -> float:
     return i["default"] + 0.5 if i["default"] + 0.5 <= i["max"] else i["default"] - 0.5
 
 
 REFUSALS = [
     # (case, parameter type, value from the parameter's definition, expected result)
-    ("nan", "float", lambda p: math.nan, SET_NOT_FINITE),                 # NaN never applies
-    ("plus_inf", "float", lambda p: math.inf, SET_NOT_FINITE),            # nor +Inf
-    ("minus_inf", "float", lambda p: -math.inf, SET_NOT_FINITE),          # nor -Inf
+    ("nan", "float", lambda p: math.nan, SET_NOT_FINITE),  # NaN never applies
+    ("plus_inf", "float", lambda p: math.inf, SET_NOT_FINITE),  # nor +Inf
+    ("minus_inf", "float", lambda p: -math.inf, SET_NOT_FINITE),  # nor -Inf
     ("below_min", "float", lambda p: p["min"] - abs(p["min"]) * 0.5 - 1.0, SET_RANGE),
     ("above_max", "float", lambda p: p["max"] + abs(p["max"]) * 0.5 + 1.0, SET_RANGE),
-    ("int_fraction", "int32", _fraction, SET_NOT_INTEGER),               # 100.5 for an integer
+    ("int_fraction", "int32", _fraction, SET_NOT_INTEGER),  # 100.5 for an integer
     ("int_above_max", "int32", lambda p: p["max"] + 1, SET_RANGE),
 ]
 
@@ -176,6 +185,7 @@ def test_unknown_id_and_name(blimp):
 
 # ---- persistence ----
 
+
 def raw_block(lib) -> bytes:
     buf = bytes(2048)
     n = lib.host_storage_raw(lb.SLOT_PARAMS, buf, len(buf))
@@ -184,7 +194,9 @@ def raw_block(lib) -> bytes:
 
 def make_block(values_bits: list[int], table_hash: int, count: int | None = None) -> bytes:
     count = len(values_bits) if count is None else count
-    body = struct.pack("<IHHI", MAGIC, LAYOUT, count, table_hash) + struct.pack(f"<{len(values_bits)}I", *values_bits)
+    body = struct.pack("<IHHI", MAGIC, LAYOUT, count, table_hash) + struct.pack(
+        f"<{len(values_bits)}I", *values_bits
+    )
     return body + struct.pack("<I", zlib.crc32(body))
 
 
@@ -207,18 +219,20 @@ def test_values_survive_a_reboot(blimp):
 
 def test_first_boot_has_defaults(blimp):
     assert blimp.lib.params_load_result() == LOAD_EMPTY
-    assert all(blimp.lib.param_get(p["index"]) == pytest.approx(p["default"], rel=1e-6, abs=1e-9)
-               for p in table())
+    assert all(
+        blimp.lib.param_get(p["index"]) == pytest.approx(p["default"], rel=1e-6, abs=1e-9)
+        for p in table()
+    )
 
 
 CORRUPTIONS = [
     # (case, byte offset into the block (negative: from its end), xor mask)
-    ("magic", 0, 0x01),         # not our block at all
+    ("magic", 0, 0x01),  # not our block at all
     ("layout_version", 4, 0x02),  # another layout
-    ("count", 6, 0x01),         # count no longer matches the CRC's position
-    ("value_bit", 12, 0x10),    # a flipped bit in the first value
-    ("last_value", -5, 0x80),   # a flipped bit in the last value
-    ("crc", -1, 0xFF),          # the CRC itself
+    ("count", 6, 0x01),  # count no longer matches the CRC's position
+    ("value_bit", 12, 0x10),  # a flipped bit in the first value
+    ("last_value", -5, 0x80),  # a flipped bit in the last value
+    ("crc", -1, 0xFF),  # the CRC itself
 ]
 
 

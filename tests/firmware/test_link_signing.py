@@ -1,0 +1,361 @@
+"""MAVLink 2 signing on the firmware's link (DESIGN.md contract 6; issues 3, 10): a keyed blimp
+obeys only frames signed with its key and rising timestamps, stays visible (signed heartbeats out;
+unsigned ones in, which do not feed the link-loss timer), takes SETUP_SIGNING only with no key, on
+the wired port, or signed with the current key. Key and timestamp survive reboots; a corrupt key
+store locks the radio. pymavlink is the ground station and the attacker."""
+
+from __future__ import annotations
+
+import ctypes
+
+import pytest
+
+from tests.firmware import linkbus as lb
+
+NEW_KEY = bytes(range(201, 233))
+ZERO_KEY = bytes(32)
+
+
+def stamp(blimp, mav) -> None:
+    """The ground station's signing clock runs with the simulated time, as a real one would."""
+    mav.signing.timestamp = max(mav.signing.timestamp, lb.TS_2026 + blimp.now_us // 10)
+
+
+def signed(blimp, mav, build):
+    stamp(blimp, mav)
+    return build(mav)
+
+
+@pytest.fixture
+def blimp(fwlib, dialect):
+    """A blimp keyed with KEY over the radio (no key yet, so an unsigned SETUP_SIGNING is taken)."""
+    b = lb.Blimp(lb.bind(fwlib), dialect).boot()
+    b.step(0.1)
+    plain = lb.gcs(dialect)
+    b.send(lb.setup_signing(plain, lb.KEY, lb.TS_2026))
+    assert b.lib.link_signing_active()
+    b.rx_key = lb.KEY
+    b.step(0.1)
+    b.recv(lb.RADIO), b.recv(lb.WIRED)
+    return b
+
+
+@pytest.fixture
+def gs(dialect):
+    """The operator's ground station: signs with KEY."""
+    return lb.gcs(dialect, lb.KEY)
+
+
+def state(blimp):
+    blimp.step(0.2)
+    blimp.take(lb.WIRED)
+    return lb.of_type(blimp.recv(), "BLIMP_STATE")[-1]
+
+
+def arm_cmd(dialect, value: float):
+    return lambda m: lb.command(dialect, m, dialect.MAV_CMD_COMPONENT_ARM_DISARM, value)
+
+
+def test_key_set_over_an_unkeyed_link_signs_everything_out(blimp, gs, dialect):
+    blimp.step(2.0)
+    msgs = blimp.recv()  # parsed with KEY: only frames that verify come through
+    beats = lb.of_type(msgs, "HEARTBEAT")
+    assert len(beats) == 2 and all(m._signed for m in beats)
+    assert all(m._signed for m in msgs)
+    # a parser with another key accepts none of them
+    blimp.rx_key = lb.OTHER_KEY
+    blimp.step(2.0)
+    assert blimp.recv() == []
+
+
+ATTACKS = [
+    # (case, key the attacker signs with (None: unsigned), what it sends, counter that grows)
+    ("unsigned_setpoint", None, "setpoint", "rx_unsigned"),
+    ("wrong_key_setpoint", lb.OTHER_KEY, "setpoint", "rx_bad_signature"),
+    ("unsigned_arm", None, "arm", "rx_unsigned"),
+    ("wrong_key_arm", lb.OTHER_KEY, "arm", "rx_bad_signature"),
+    ("unsigned_param_set", None, "param_set", "rx_unsigned"),
+    ("wrong_key_param_set", lb.OTHER_KEY, "param_set", "rx_bad_signature"),
+    ("unsigned_reboot", None, "reboot", "rx_unsigned"),
+    ("unsigned_param_list", None, "param_list", "rx_unsigned"),
+]
+
+
+def attack_frame(dialect, mav, what: str) -> bytes:
+    if what == "setpoint":
+        return lb.setpoint(dialect, mav)
+    if what == "arm":
+        return lb.command(dialect, mav, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    if what == "reboot":
+        return lb.command(dialect, mav, dialect.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
+    if what == "param_list":
+        return mav.param_request_list_encode(1, 1).pack(mav)
+    return lb.param_set(mav, "TEL_STATE_HZ", 2.0, dialect.MAV_PARAM_TYPE_REAL32)
+
+
+@pytest.mark.parametrize("case,key,what,counter", ATTACKS, ids=[a[0] for a in ATTACKS])
+def test_keyed_link_refuses(blimp, gs, dialect, case, key, what, counter):
+    # armed by the operator first, so that a refused setpoint is visible in BLIMP_STATE
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)) if what != "arm" else b"", steps=2)
+    before = state(blimp)
+    stats0 = blimp.stats()
+    reboots = blimp.lib.host_reboot_requests()
+    attacker = lb.gcs(dialect, key, timestamp=lb.TS_2026 + blimp.now_us // 10 + 1000)
+    blimp.send(attack_frame(dialect, attacker, what), steps=2)
+    blimp.step(0.3)
+    msgs = blimp.recv()
+    after = lb.of_type(msgs, "BLIMP_STATE")[-1]
+    assert getattr(blimp.stats(), counter) == getattr(stats0, counter) + 1
+    assert lb.of_type(msgs, "COMMAND_ACK") == [] and lb.of_type(msgs, "PARAM_VALUE") == []
+    assert after.armed == before.armed and after.mode == dialect.BLIMP_SETPOINT_MODE_HOLD
+    assert blimp.lib.param_get(blimp.param_id("TEL_STATE_HZ")) == 20.0
+    assert blimp.lib.host_reboot_requests() == reboots
+    if what == "setpoint":
+        assert after.setpoints_rejected == before.setpoints_rejected + 1
+
+
+OBEYED = [
+    # (case, what the operator sends signed, what proves it was obeyed)
+    ("arm", "arm", "COMMAND_ACK"),
+    ("param_set", "param_set", "PARAM_VALUE"),
+    ("param_list", "param_list", "PARAM_VALUE"),
+]
+
+
+@pytest.mark.parametrize("case,what,reply", OBEYED, ids=[o[0] for o in OBEYED])
+def test_keyed_link_obeys_correctly_signed(blimp, gs, dialect, case, what, reply):
+    blimp.send(signed(blimp, gs, lambda m: attack_frame(dialect, m, what)), steps=2)
+    msgs = blimp.recv()
+    assert lb.of_type(msgs, reply) and all(m._signed for m in lb.of_type(msgs, reply))
+    assert blimp.stats().rx_unsigned == blimp.stats().rx_bad_signature == 0
+
+
+def test_signed_setpoint_is_applied(blimp, gs, dialect):
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    rejected = state(blimp).setpoints_rejected
+    blimp.send(signed(blimp, gs, lambda m: lb.setpoint(dialect, m)), steps=2)
+    after = state(blimp)
+    assert after.mode == dialect.BLIMP_SETPOINT_MODE_OPERATOR
+    assert after.setpoints_rejected == rejected
+
+
+def test_replayed_frame_is_refused(blimp, gs, dialect):
+    arm = signed(blimp, gs, arm_cmd(dialect, 1.0))
+    blimp.send(arm, steps=2)
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 0.0)), steps=2)
+    assert state(blimp).armed == 0
+    blimp.recv()
+    blimp.send(arm, steps=2)  # an eavesdropper repeats the recorded arm command
+    assert state(blimp).armed == 0
+    assert blimp.stats().rx_replay == 1
+
+
+def test_unsigned_heartbeat_passes_but_does_not_keep_the_link(blimp, gs, dialect):
+    """The operator sees peers' heartbeats, but only signed traffic feeds the link-loss timer."""
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    timeout = blimp.lib.param_get(blimp.param_id("FS_LINK_TIMEOUT"))
+    link_lost = dialect.BLIMP_FAILSAFE_LINK_LOST
+    plain = lb.gcs(dialect)
+    packets = blimp.stats().rx_packets
+    for _ in range(round((timeout + 1.0) / 0.5)):
+        blimp.send(lb.heartbeat(dialect, plain), steps=50)
+    assert blimp.stats().rx_packets >= packets + round((timeout + 1.0) / 0.5)
+    assert blimp.stats().rx_unsigned == 0
+    assert state(blimp).failsafe & link_lost
+    # the same with signed heartbeats keeps the link
+    blimp.boot(erase=False)
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    for _ in range(round((timeout + 1.0) / 0.5)):
+        blimp.send(signed(blimp, gs, lambda m: lb.heartbeat(dialect, m)), steps=50)
+    assert not state(blimp).failsafe & link_lost
+
+
+SETUPS = [
+    # (case, port, key the SETUP_SIGNING is signed with (None: unsigned), new key, taken?)
+    ("radio_unsigned", lb.RADIO, None, NEW_KEY, False),  # anyone on the radio: no
+    ("radio_wrong_key", lb.RADIO, lb.OTHER_KEY, NEW_KEY, False),  # signed, but not with our key
+    ("radio_current_key", lb.RADIO, lb.KEY, NEW_KEY, True),  # the operator, over the radio
+    ("wired_unsigned", lb.WIRED, None, NEW_KEY, True),  # the trusted bench cable
+    ("wired_wrong_key", lb.WIRED, lb.OTHER_KEY, NEW_KEY, True),  # the cable is trusted anyway
+    ("radio_clear_signed", lb.RADIO, lb.KEY, ZERO_KEY, True),  # all-zero key clears signing
+    ("radio_clear_unsigned", lb.RADIO, None, ZERO_KEY, False),  # ... but not for anyone
+    ("wired_clear_unsigned", lb.WIRED, None, ZERO_KEY, True),
+]
+
+
+@pytest.mark.parametrize("case,port,signer,new_key,taken", SETUPS, ids=[s[0] for s in SETUPS])
+def test_setup_signing_rules(blimp, dialect, case, port, signer, new_key, taken):
+    sender = lb.gcs(dialect, signer)
+    stamp(blimp, sender)
+    blimp.send(
+        lb.setup_signing(sender, new_key, lb.TS_2026 + blimp.now_us // 10), port=port, steps=2
+    )
+    active_key = (new_key if new_key != ZERO_KEY else None) if taken else lb.KEY
+    assert blimp.lib.link_signing_active() == (active_key is not None)
+    blimp.rx_key = active_key
+    msgs = blimp.recv(port)
+    if not taken:
+        assert blimp.stats().signing_refused == 1
+        assert any("SETUP_SIGNING refused" in t for t in lb.texts(msgs))
+    else:
+        assert blimp.stats().signing_refused == 0
+        assert any(t.startswith("signing: key") for t in lb.texts(msgs))
+    # the key in force is the one that now commands the blimp
+    gs = lb.gcs(dialect, active_key, timestamp=lb.TS_2026 + blimp.now_us // 10 + 10)
+    blimp.send(lb.command(dialect, gs, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), steps=2)
+    acks = lb.of_type(blimp.recv(), "COMMAND_ACK")
+    assert [a.result for a in acks] == [dialect.MAV_RESULT_ACCEPTED]
+
+
+def test_setup_signing_for_another_blimp_is_ignored(blimp, dialect):
+    plain = lb.gcs(dialect)
+    setups = blimp.stats().signing_setups
+    blimp.send(lb.setup_signing(plain, NEW_KEY, target=7), port=lb.WIRED, steps=2)
+    assert blimp.stats().signing_setups == setups and blimp.stats().signing_refused == 0
+    assert blimp.lib.link_signing_active()
+
+
+def frame_timestamps(blimp, data: bytes) -> list[int]:
+    return [lb.signature_timestamp(bytes(m.get_msgbuf())) for m in blimp.parse(data) if m._signed]
+
+
+REBOOTS = [
+    # (case, commanded through MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, or a power cut)
+    ("commanded", True),
+    ("power_cut", False),
+]
+
+
+@pytest.mark.parametrize("case,commanded", REBOOTS, ids=[r[0] for r in REBOOTS])
+def test_key_and_timestamp_survive_a_reboot(blimp, gs, dialect, case, commanded):
+    recorded = []
+    for _ in range(8):  # 8 s of signed traffic
+        frame = signed(blimp, gs, arm_cmd(dialect, 0.0))
+        recorded.append(frame)
+        blimp.send(frame, steps=100)
+    if commanded:
+        blimp.send(
+            signed(
+                blimp,
+                gs,
+                lambda m: lb.command(dialect, m, dialect.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0),
+            ),
+            steps=20,
+        )
+    before = frame_timestamps(blimp, blimp.take())
+    assert len(before) > 10
+    blimp.take(lb.WIRED)
+    blimp.boot(erase=False)
+    assert blimp.lib.link_signing_active()
+    blimp.step(0.1)
+    after = frame_timestamps(blimp, blimp.take())
+    assert after and min(after) > max(before)  # never backwards across the reboot
+    # the last frame recorded before the reboot is refused as a replay ...
+    replays = blimp.stats().rx_replay
+    blimp.send(recorded[-1] if commanded else recorded[0], steps=2)
+    assert blimp.stats().rx_replay == replays + 1
+    assert lb.of_type(blimp.recv(), "COMMAND_ACK") == []
+    # ... while fresh signed traffic is obeyed, and unsigned is not
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    assert [a.result for a in lb.of_type(blimp.recv(), "COMMAND_ACK")] == [
+        dialect.MAV_RESULT_ACCEPTED
+    ]
+    blimp.send(
+        lb.command(dialect, lb.gcs(dialect), dialect.MAV_CMD_COMPONENT_ARM_DISARM, 0.0), steps=2
+    )
+    assert lb.of_type(blimp.recv(), "COMMAND_ACK") == []
+
+
+def test_corrupt_key_store_locks_the_radio(blimp, gs, dialect):
+    raw = bytes(64)
+    n = blimp.lib.host_storage_raw(lb.SLOT_SIGNING, raw, len(raw))
+    assert n > 40
+    blimp.lib.host_storage_corrupt(lb.SLOT_SIGNING, 10, 0x04)  # one bit of the key
+    blimp.boot(erase=False)
+    blimp.step(0.1)
+    blimp.rx_key = None  # holding no key it trusts, the blimp sends unsigned
+    msgs = blimp.recv()
+    assert any("key store corrupt" in t for t in lb.texts(msgs))
+    assert lb.of_type(msgs, "HEARTBEAT") and not any(m._signed for m in msgs)
+    assert blimp.lib.link_signing_active()
+    # nothing over the radio is obeyed, signed with the old key or not
+    for sender in (gs, lb.gcs(dialect)):
+        blimp.send(signed(blimp, sender, arm_cmd(dialect, 1.0)), steps=2)
+        assert lb.of_type(blimp.recv(), "COMMAND_ACK") == []
+    # the operator re-keys over the wire, and the radio works again
+    blimp.send(
+        lb.setup_signing(lb.gcs(dialect), lb.KEY, lb.TS_2026 + blimp.now_us // 10), port=lb.WIRED
+    )
+    blimp.rx_key = lb.KEY
+    blimp.recv()
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    assert [a.result for a in lb.of_type(blimp.recv(), "COMMAND_ACK")] == [
+        dialect.MAV_RESULT_ACCEPTED
+    ]
+
+
+def test_setup_signing_with_a_wrapping_timestamp_is_refused(blimp, dialect):
+    """A 48-bit signature timestamp near its end would wrap and make every later frame a replay."""
+    blimp.send(lb.setup_signing(lb.gcs(dialect), NEW_KEY, 2**48 - 1), port=lb.WIRED, steps=2)
+    assert blimp.stats().signing_refused == 1
+    assert any("timestamp out of range" in t for t in lb.texts(blimp.recv(lb.WIRED)))
+    gs = lb.gcs(dialect, lb.KEY, timestamp=lb.TS_2026 + blimp.now_us // 10 + 10)
+    blimp.send(lb.command(dialect, gs, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), steps=2)
+    assert [a.result for a in lb.of_type(blimp.recv(), "COMMAND_ACK")] == [
+        dialect.MAV_RESULT_ACCEPTED
+    ]
+
+
+def test_refusals_show_in_sys_status(blimp, dialect):
+    attacker = lb.gcs(dialect, lb.OTHER_KEY, timestamp=lb.TS_2026 + 10**6)
+    plain = lb.gcs(dialect)
+    frames = [lb.setpoint(dialect, attacker) for _ in range(3)] + [
+        lb.setpoint(dialect, plain) for _ in range(2)
+    ]
+    blimp.send(frames, steps=2)
+    blimp.step(1.0)
+    status = lb.of_type(blimp.recv(), "SYS_STATUS")[-1]
+    assert status.errors_count2 == 5  # signature refusals: 3 wrong key + 2 unsigned
+    assert status.errors_comm >= 5
+    assert status.errors_count3 == 5  # setpoints refused
+
+
+def test_unsigned_setpoint_for_another_blimp_is_not_counted_as_ours(blimp, gs, dialect):
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    before = state(blimp).setpoints_rejected
+    blimp.send(lb.setpoint(dialect, lb.gcs(dialect), target=7), steps=2)
+    assert blimp.stats().rx_unsigned == 1
+    assert state(blimp).setpoints_rejected == before
+
+
+def test_ground_station_heard_after_many_signed_peers(blimp, dialect):
+    """A swarm on one radio: 20 peer blimps' signed heartbeats take signing-stream slots, and a
+    ground station that starts talking afterwards is still obeyed."""
+    ts = lb.TS_2026 + blimp.now_us // 10
+    peers = [lb.gcs(dialect, lb.KEY, timestamp=ts, sysid=10 + k) for k in range(20)]
+    blimp.send([lb.heartbeat(dialect, p) for p in peers], steps=2)
+    assert blimp.stats().rx_packets >= 20 and blimp.stats().rx_bad_signature == 0
+    gs = lb.gcs(dialect, lb.KEY, timestamp=ts + 100)
+    blimp.send(lb.command(dialect, gs, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), steps=2)
+    acks = lb.of_type(blimp.recv(), "COMMAND_ACK")
+    assert [a.result for a in acks] == [dialect.MAV_RESULT_ACCEPTED]
+
+
+HIL_INPUTS = [
+    # (case, key the HIL_SENSOR is signed with (None: unsigned), HIL switched on?)
+    ("unsigned", None, False),        # nobody on the radio replaces the blimp's sensors
+    ("wrong_key", lb.OTHER_KEY, False),
+    ("signed", lb.KEY, True),         # the simulator, holding the swarm key
+]
+
+
+@pytest.mark.parametrize("case,key,taken", HIL_INPUTS, ids=[h[0] for h in HIL_INPUTS])
+def test_hil_sensor_needs_a_signature_on_a_keyed_link(blimp, dialect, case, key, taken):
+    blimp.lib.hil_reset()
+    blimp.lib.hil_active.restype = ctypes.c_bool
+    sim = lb.gcs(dialect, key, timestamp=lb.TS_2026 + blimp.now_us // 10 + 100)
+    frame = sim.hil_sensor_encode(blimp.now_us, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 101325.0,
+                                  0.0, 0.0, 20.0, 0x3F).pack(sim)
+    blimp.send(frame, steps=2)
+    assert blimp.lib.hil_active() is taken
+    blimp.lib.hil_reset()
