@@ -56,7 +56,7 @@ fw-arm: dialect
 # SITL: portable firmware + boards/sitl as one shared library for the simulator (sitl/firmware.py
 # loads one private copy per blimp). Kept last so that FW_GENERATED has its final value here.
 FW_SITL_SRCS := $(FW_PORTABLE_SRCS) $(wildcard $(FW_DIR)/boards/sitl/*.c)
-$(FW_BUILD)/sitl/libblimpfw_sitl.so: $(FW_SITL_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
+$(FW_BUILD)/sitl/libblimpfw_sitl.so: $(FW_SRC_LIST) $(FW_SITL_SRCS) $(FW_HEADERS) $(DIALECT_STAMP) $(FW_GENERATED)
 	@mkdir -p $(@D)
 	$(CC) $(FW_HOST_CFLAGS) -shared -o $@ $(FW_SITL_SRCS) -lm
 
@@ -64,4 +64,4 @@ $(FW_BUILD)/sitl/libblimpfw_sitl.so: $(FW_SITL_SRCS) $(FW_HEADERS) $(DIALECT_STA
 fw-sitl: dialect $(FW_BUILD)/sitl/libblimpfw_sitl.so
 
 # The STM32F405 flight image (make firmware): rules in the board's folder.
-include $(FW_DIR)/boards/stm32f405/board.mk
+-include $(FW_DIR)/boards/stm32f405/board.mk

@@ -1,15 +1,15 @@
 """6-DOF dynamics of N blimps at once (numpy, stacked over blimps): rigid body with added mass in
 Kirchhoff form about the centre of buoyancy, gravity at the centre of gravity (below the CB, so the
-hull swings like a pendulum), buoyancy at the CB, linear + quadratic drag, rotor thrust with a
-first-order lag and saturation. Forward thrust acts below the CG, so it couples into pitch (the
-coupling paper eq (4) relies on). Semi-implicit Euler with the exact quaternion exponential.
+hull swings like a pendulum), buoyancy at the CB, linear + quadratic drag, tail fins, rotor thrust
+with a first-order lag and saturation. Forward thrust acts below the CG, so it couples into pitch
+(the coupling paper eq (4) relies on). Semi-implicit Euler; quaternion attitude.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from sitl.frames import GRAVITY_M_S2, quat_integrate, quat_to_rotmat
+from sitl.frames import GRAVITY_M_S2, cross, quat_integrate, quat_to_rotmat
 from sitl.params import AirframeParams
 
 
@@ -42,14 +42,16 @@ def rotor_matrix(p: AirframeParams) -> np.ndarray:
 
 class Airframes:
     """State of N blimps: position p (N,3) [m] world NED of the CB, attitude q (N,4), body
-    velocity v (N,3) [m/s], body rate w (N,3) [rad/s], rotor thrust state (N,4) in [-1, 1]."""
+    velocity nu = [v, w] (N,6) ([m/s], [rad/s], body FRD), rotor thrust state (N,4) in [-1, 1].
+    `v` and `w` are views into `nu`."""
 
     def __init__(self, params: AirframeParams, n: int):
         self.params = params
         self.n = n
         self.mass = mass_matrix(params)
-        self.mass_inv = np.linalg.inv(self.mass)
-        self.b_rotor = rotor_matrix(params)
+        self.mass_inv_t = np.linalg.inv(self.mass).T.copy()
+        self.mass_t = self.mass.T.copy()
+        self.b_rotor_t = rotor_matrix(params).T.copy()
         self.thrust_max = np.array([r.thrust_max_n for r in params.rotors])
         self.reverse = np.array([r.reverse_ratio for r in params.rotors])
         self.tau_rotor = np.array([r.time_constant_s for r in params.rotors])
@@ -60,12 +62,30 @@ class Airframes:
         self.trim_n = np.full(n, params.trim_offset_n)
         self.p = np.zeros((n, 3))
         self.q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-        self.v = np.zeros((n, 3))
-        self.w = np.zeros((n, 3))
+        self.nu = np.zeros((n, 6))
         self.rotor_state = np.zeros((n, 4))
         self.rotor_cmd = np.zeros((n, 4))
         self.nu_dot = np.zeros((n, 6))       # last generalised acceleration (for the IMU)
         self.rot = quat_to_rotmat(self.q)    # body-to-world matrices of the current state
+        self._alpha_dt = None
+        self._alpha = None
+        self._build_tables()
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.nu[:, :3]
+
+    @v.setter
+    def v(self, value) -> None:
+        self.nu[:, :3] = value
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.nu[:, 3:]
+
+    @w.setter
+    def w(self, value) -> None:
+        self.nu[:, 3:] = value
 
     def set_commands(self, cmd: np.ndarray) -> None:
         """Rotor commands (N, 4) in [-1, 1]; NaN becomes 0, the rest is clamped (saturation)."""
@@ -77,51 +97,93 @@ class Airframes:
         s = self.rotor_state
         return np.where(s >= 0.0, s, s * self.reverse) * self.thrust_max
 
+    def _gyro_bilinear(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The Kirchhoff terms [w x P; w x L + v x P] as a bilinear form: x supplies (v, w),
+        y the momentum [P; L] = M y."""
+        h = self.mass @ y
+        return np.concatenate([np.cross(x[3:], h[:3]),
+                               np.cross(x[3:], h[3:]) + np.cross(x[:3], h[:3])])
+
+    def _build_tables(self) -> None:
+        """Everything but the rotor lag and the pose is one matrix product of a feature row per
+        blimp: [nu, nu nu^T, |u| nu, |nu| nu, g_body, trim g_body, rotor state] (64 values) times
+        W (64 x 6) times M^-1, where W holds drag, the Kirchhoff terms, fins, gravity moment,
+        trim force and the rotor matrix (what keeps numpy fast on a handful of blimps)."""
+        p = self.params
+        w = np.zeros((64, 6))
+        w[0:6] = -np.diag(self.d_lin)
+        for i in range(6):
+            for j in range(6):
+                w[6 + 6 * i + j] = -self._gyro_bilinear(np.eye(6)[i], np.eye(6)[j])
+        xf, kf = p.fin_x_m, p.fin_k_n_s2_m2
+        fin = np.zeros((6, 6))          # rows: nu component, columns: generalised force
+        fin[1, 1], fin[5, 1] = -kf, -kf * xf               # side force -k|u|(v + r xf)
+        fin[2, 2], fin[4, 2] = -kf, kf * xf                # lift -k|u|(w - q xf)
+        fin[2, 4], fin[4, 4] = kf * xf, -kf * xf * xf      # pitch moment -xf * lift
+        fin[1, 5], fin[5, 5] = -kf * xf, -kf * xf * xf     # yaw moment xf * side
+        w[42:48] = fin
+        w[48:54] = -np.diag(self.d_quad)
+        wz = self.m * GRAVITY_M_S2 * self.r_g[2]           # r_g x (m g g_body), r_g = (0,0,z_g)
+        w[54 + 1, 3] = -wz
+        w[54 + 0, 4] = wz
+        w[57:60, 0:3] = np.eye(3)                           # (weight - buoyancy) g_body
+        w[60:64] = (self.b_rotor_t.T * self.thrust_max).T   # per unit rotor state
+        self._w_force = w
+        self._w_accel = w @ self.mass_inv_t
+        self._features = np.zeros((self.n, 64))
+        self._symmetric = bool(np.all(self.reverse == 1.0))
+
+    def _fill_features(self) -> np.ndarray:
+        f = self._features
+        nu = self.nu
+        f[:, 0:6] = nu
+        f[:, 6:42] = (nu[:, :, None] * nu[:, None, :]).reshape(self.n, 36)
+        f[:, 42:48] = np.abs(nu[:, 0:1]) * nu
+        f[:, 48:54] = np.abs(nu) * nu
+        g_body = self.rot[:, 2, :]                           # world down in body axes
+        f[:, 54:57] = g_body
+        f[:, 57:60] = self.trim_n[:, None] * g_body
+        s = self.rotor_state
+        f[:, 60:64] = s if self._symmetric else np.where(s >= 0.0, s, s * self.reverse)
+        return f
+
     def generalised_force(self) -> np.ndarray:
-        """(N, 6) body force and moment about the CB: gravity, buoyancy, drag, rotors."""
-        g_body = self.rot[:, 2, :]                       # world down in body axes = R^T e_z
-        weight = self.m * GRAVITY_M_S2
-        buoyancy = weight - self.trim_n                  # upward, at the CB: no moment
-        f = (weight - buoyancy)[:, None] * g_body
-        moment = np.cross(self.r_g, weight * g_body)
-        nu = np.concatenate([self.v, self.w], axis=1)
-        drag = self.d_lin * nu + self.d_quad * np.abs(nu) * nu
-        rotor = self.thrust_n() @ self.b_rotor.T
-        return np.concatenate([f, moment], axis=1) - drag + rotor
+        """(N, 6) body force and moment about the CB: gravity at the CG and buoyancy at the CB
+        (their difference is the trim offset), drag, fins, rotors, minus the Kirchhoff terms."""
+        return self._fill_features() @ self._w_force
 
     def step(self, dt_s: float) -> None:
-        """Advance every blimp by dt: rotor lag, Kirchhoff equations, pose integration."""
-        alpha = 1.0 - np.exp(-dt_s / self.tau_rotor)
-        self.rotor_state += alpha * (self.rotor_cmd - self.rotor_state)
-        nu = np.concatenate([self.v, self.w], axis=1)
-        h = nu @ self.mass.T                              # generalised momentum [P; L]
-        lin, ang = h[:, :3], h[:, 3:]
-        gyro = np.concatenate([np.cross(self.w, lin),
-                               np.cross(self.w, ang) + np.cross(self.v, lin)], axis=1)
-        self.nu_dot = (self.generalised_force() - gyro) @ self.mass_inv.T
-        self.v = self.v + self.nu_dot[:, :3] * dt_s
-        self.w = self.w + self.nu_dot[:, 3:] * dt_s
-        self.p = self.p + np.einsum("nij,nj->ni", self.rot, self.v) * dt_s
-        self.q = quat_integrate(self.q, self.w, dt_s)
+        """Advance every blimp by dt: rotor lag, Kirchhoff equations
+        M d(nu)/dt = -[w x P; w x L + v x P] + [F; M] with [P; L] = M nu, then the pose
+        (semi-implicit Euler: new velocities move the pose)."""
+        if self._alpha_dt != dt_s:
+            self._alpha = 1.0 - np.exp(-dt_s / self.tau_rotor)
+            self._alpha_dt = dt_s
+        self.rotor_state += self._alpha * (self.rotor_cmd - self.rotor_state)
+        self.nu_dot = self._fill_features() @ self._w_accel
+        nu = self.nu
+        nu += self.nu_dot * dt_s
+        self.p += (self.rot @ nu[:, :3, None])[:, :, 0] * dt_s
+        self.q = quat_integrate(self.q, nu[:, 3:], dt_s)
         self.rot = quat_to_rotmat(self.q)
 
     def sync(self) -> None:
-        """Recompute derived state after p/q/v/w were set from outside (scenarios, collisions)."""
+        """Recompute derived state after p/q/nu were set from outside (scenarios, collisions)."""
         self.q = self.q / np.linalg.norm(self.q, axis=1, keepdims=True)
         self.rot = quat_to_rotmat(self.q)
 
     def velocity_world(self) -> np.ndarray:
-        return np.einsum("nij,nj->ni", self.rot, self.v)
+        return (self.rot @ self.nu[:, :3, None])[:, :, 0]
 
     def point_world(self, r_body) -> np.ndarray:
         """(N, 3) world position of a body-fixed point."""
-        return self.p + np.einsum("nij,j->ni", self.rot, np.asarray(r_body, float))
+        return self.p + self.rot @ np.asarray(r_body, float)
 
     def specific_force_at(self, r_body) -> np.ndarray:
         """(N, 3) specific force [m/s^2] body FRD felt at a body-fixed point (what an
         accelerometer there reads): inertial acceleration minus gravity, in body axes."""
         r = np.asarray(r_body, float)
+        v, w = self.nu[:, :3], self.nu[:, 3:]
         v_dot, w_dot = self.nu_dot[:, :3], self.nu_dot[:, 3:]
-        acc = (v_dot + np.cross(self.w, self.v) + np.cross(w_dot, r)
-               + np.cross(self.w, np.cross(self.w, r)))
+        acc = v_dot + cross(w, v) + cross(w_dot, r) + cross(w, cross(w, r))
         return acc - GRAVITY_M_S2 * self.rot[:, 2, :]

@@ -18,8 +18,13 @@ from sitl.params import CameraParams
 _SHIFT = 4                      # cv2 sub-pixel bits for drawing
 _SCALE = float(1 << _SHIFT)
 _BAND_SEGMENTS = 48
+NOISE_MAX = 15                  # image noise is clipped to +-15 levels
 # camera = PERM @ body: camera x right = body y, y down = body z, z forward = body x.
 PERM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+
+
+def _safe(bgr) -> tuple[int, int, int]:
+    return tuple(int(min(max(c, NOISE_MAX + 1), 255 - NOISE_MAX - 1)) for c in bgr)
 
 
 class Cameras:
@@ -44,9 +49,10 @@ class Cameras:
         self.k_draw_inv = np.linalg.inv(k_draw)
         self.frames = np.zeros((n, h, w, 3), np.uint8)
         self._wall_img = np.empty((h, w, 3), np.uint8)
-        self._wall_img[:] = params.wall_bgr
+        self._wall_img[:] = _safe(params.wall_bgr)
         self._floor_img = np.empty((h, w, 3), np.uint8)
-        self._floor_img[:] = params.floor_bgr
+        self._floor_img[:] = _safe(params.floor_bgr)
+        self._floor_bgr = _safe(params.floor_bgr)
         self.frame_index = 0
         self.period_us = int(round(1e6 / params.fps))
         a, b, _ = (ident.ENVELOPE_LENGTH_M / 2, ident.ENVELOPE_DIAMETER_M / 2,
@@ -66,25 +72,31 @@ class Cameras:
         s = np.arange(_BAND_SEGMENTS)
         s1 = (s + 1) % _BAND_SEGMENTS
         self.quad_idx = np.stack([s, s1, s1 + _BAND_SEGMENTS, s + _BAND_SEGMENTS], axis=1)
-        self.colors = {k: ident.IDENTITIES[k].bgr if k in ident.IDENTITIES else (0, 0, 0)
-                       for k in self.sysids}
-        # Noise bank: signed noise split into positive and negative parts (uint8), drawn from
-        # the seeded generator once; each frame adds a randomly chosen, randomly shifted tile.
+        self.colors = {k: _safe(ident.IDENTITIES[k].bgr if k in ident.IDENTITIES
+                                else (40, 40, 40)) for k in self.sysids}
+        self._envelope_bgr = _safe(ident.ENVELOPE_BGR)
+        # Noise bank drawn once from the seeded generator: Gaussian, clipped to +-NOISE_MAX and
+        # stored modulo 256, so one wrapping uint8 add applies it (every drawn colour keeps its
+        # channels in [NOISE_MAX, 255 - NOISE_MAX], so nothing wraps). Each frame adds a randomly
+        # chosen, randomly shifted tile.
         self._noise_pad = 16
         bank = 4
-        sigma = params.noise_sigma
-        raw = rng.normal(0.0, sigma, (bank, h + self._noise_pad, w + self._noise_pad, 3))
-        raw = np.clip(np.rint(raw), -255, 255)
-        self._noise_pos = np.ascontiguousarray(np.clip(raw, 0, 255).astype(np.uint8))
-        self._noise_neg = np.ascontiguousarray(np.clip(-raw, 0, 255).astype(np.uint8))
+        raw = rng.normal(0.0, params.noise_sigma, (bank, h + self._noise_pad, w + self._noise_pad,
+                                                   3))
+        raw = np.clip(np.rint(raw), -NOISE_MAX, NOISE_MAX).astype(np.int16)
+        self._noise = np.ascontiguousarray((raw % 256).astype(np.uint8))
         self._markers = {}
         if params.aruco:
             dic = cv2.aruco.getPredefinedDictionary(ident.ARUCO_DICT)
             for k in self.sysids:
                 if k < 50:
                     img = cv2.aruco.generateImageMarker(dic, k, 60, borderBits=1)
-                    self._markers[k] = cv2.copyMakeBorder(img, 10, 10, 10, 10,
-                                                          cv2.BORDER_CONSTANT, value=255)
+                    img = cv2.copyMakeBorder(img, 10, 10, 10, 10, cv2.BORDER_CONSTANT,
+                                             value=255)
+                    # Black and white kept inside the noise-safe range (see _safe).
+                    lo, hi = NOISE_MAX + 15, 255 - NOISE_MAX - 15
+                    self._markers[k] = (lo + img.astype(np.float32) * ((hi - lo) / 255.0)
+                                        ).astype(np.uint8)
 
     # ---- geometry ----
 
@@ -135,45 +147,34 @@ class Cameras:
         """Walls above the horizon, floor below it (the plane through the camera parallel to the
         floor; direction r looks at the floor when its world-down component is positive)."""
         p = self.params
-        np.copyto(img, self._wall_img)
-        down_cam = w2c[:, 2]                       # world down in camera axes
-        line = self.k_draw_inv.T @ down_cam        # image line: l . (u, v, 1) > 0 is the floor
+        a, b, c = (self.k_draw_inv.T @ w2c[:, 2]).tolist()  # floor where a u + b v + c > 0
         w, h = p.width_px, p.height_px
-        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
-        vals = corners @ line[:2] + line[2]
-        if np.all(vals <= 0):
+        big = 1e5
+        np.copyto(img, self._wall_img)
+        if abs(a) + abs(b) < 1e-12:                 # looking straight up or down
+            if c > 0:
+                np.copyto(img, self._floor_img)
             return
-        if np.all(vals > 0):
-            np.copyto(img, self._floor_img)
-            return
-        poly = []
-        for i in range(4):
-            j = (i + 1) % 4
-            if vals[i] > 0:
-                poly.append(corners[i])
-            if (vals[i] > 0) != (vals[j] > 0):
-                s = vals[i] / (vals[i] - vals[j])
-                poly.append(corners[i] + s * (corners[j] - corners[i]))
-        pts = np.rint(np.array(poly) * _SCALE).astype(np.int32)
-        cv2.fillPoly(img, [pts], p.floor_bgr, cv2.LINE_8, _SHIFT)
+        if abs(b) >= abs(a):               # horizon crosses the left and right borders
+            u0, u1 = -1.0, float(w)
+            v0, v1 = -(a * u0 + c) / b, -(a * u1 + c) / b
+            far = big if b > 0 else -big
+            poly = [(u0, v0), (u1, v1), (u1, far), (u0, far)]
+        else:                               # steep: crosses the top and bottom borders
+            v0, v1 = -1.0, float(h)
+            u0, u1 = -(b * v0 + c) / a, -(b * v1 + c) / a
+            far = big if a > 0 else -big
+            poly = [(u0, v0), (u1, v1), (far, v1), (far, v0)]
+        pts = np.clip(np.array(poly), -big, big)     # fillPoly clips to the image
+        cv2.fillPoly(img, [np.rint(pts * _SCALE).astype(np.int32)], self._floor_bgr,
+                     cv2.LINE_8, _SHIFT)
 
-    def _draw_blimp(self, img, sysid, centre, axes, angle, t, r_ct) -> None:
-        color = self.colors.get(sysid, (0, 0, 0))
-        body = color if self.livery == "tinted" else ident.ENVELOPE_BGR
-        ax = np.minimum(axes, 1e5)
-        cv2.ellipse(img, (int(round(centre[0] * _SCALE)), int(round(centre[1] * _SCALE))),
-                    (int(round(ax[0] * _SCALE)), int(round(ax[1] * _SCALE))), float(angle),
-                    0.0, 360.0, body, -1, cv2.LINE_8, _SHIFT)
-        if self.livery == "tinted":
-            return
-        mid = t[:, None] + r_ct @ self.band_mid
-        nrm = r_ct @ self.band_nrm
-        facing = np.einsum("ik,ik->k", nrm, mid) < 0.0
-        if not facing.any():
-            return
-        pix = self.project(t[:, None] + r_ct @ self.band_pts)
-        quads = np.rint(pix[self.quad_idx[facing]] * _SCALE).astype(np.int32)
-        cv2.fillPoly(img, list(quads), color, cv2.LINE_8, _SHIFT)
+    def _draw_blimp(self, img, sysid, ell, quads, t, r_ct) -> None:
+        color = self.colors.get(sysid, (40, 40, 40))
+        body = color if self.livery == "tinted" else self._envelope_bgr
+        cv2.ellipse(img, ell[:2], ell[2:4], ell[4], 0.0, 360.0, body, -1, cv2.LINE_8, _SHIFT)
+        if len(quads):
+            cv2.fillPoly(img, quads, color, cv2.LINE_8, _SHIFT)
         if sysid in self._markers:
             self._draw_markers(img, sysid, t, r_ct)
 
@@ -189,9 +190,10 @@ class Cameras:
             ctr = t + r_ct @ np.array([0.0, side * b, 0.0])
             if nrm @ ctr >= 0.0:
                 continue
-            # Corners (top-left first as seen from outside the hull): x along -side*body x.
-            corners = np.array([[side * half, side * b, -half], [-side * half, side * b, -half],
-                                [-side * half, side * b, half], [side * half, side * b, half]]).T
+            # Corners, top-left first as seen from outside the hull: on the +y side the
+            # viewer's right is body +x, on the -y side it is body -x; up is body -z.
+            corners = np.array([[-side * half, side * b, -half], [side * half, side * b, -half],
+                                [side * half, side * b, half], [-side * half, side * b, half]]).T
             dst = self.project(t[:, None] + r_ct @ corners).astype(np.float32) + 0.5
             x0, y0 = np.floor(dst.min(axis=0)).astype(int)
             x1, y1 = np.ceil(dst.max(axis=0)).astype(int)
@@ -209,29 +211,42 @@ class Cameras:
     def render(self, p: np.ndarray, rot: np.ndarray, which: list[int] | None = None) -> None:
         """Render the frames of every camera (or those in `which`) for the given poses."""
         obs, tgt, t, r_ct, _ = self.pair_geometry(p, rot)
-        centre, axes, angle = self.outline_ellipses(t, r_ct) if len(obs) else (None, None, None)
         _, w2c = self.camera_poses(p, rot)
         w, h = self.params.width_px, self.params.height_px
-        # Pairs whose outline misses the image are skipped (bounding box of the ellipse).
-        reach = axes.max(axis=1) if len(obs) else None
+        draws: list[list[tuple]] = [[] for _ in range(self.n)]
+        if len(obs):
+            centre, axes, angle = self.outline_ellipses(t, r_ct)
+            reach = axes.max(axis=1)
+            # Pairs whose outline misses the image are skipped (bounding circle of the ellipse).
+            vis = ((centre[:, 0] + reach > -1) & (centre[:, 0] - reach < w)
+                   & (centre[:, 1] + reach > -1) & (centre[:, 1] - reach < h))
+            order = np.nonzero(vis)[0]
+            order = order[np.lexsort((-t[order, 2], obs[order]))]    # by camera, far to near
+            if len(order):
+                obs, tgt, t, r_ct = obs[order], tgt[order], t[order], r_ct[order]
+                ell_i = np.rint(np.column_stack([centre[order], np.minimum(axes[order], 1e5)])
+                                * _SCALE).astype(np.int64).tolist()
+                angles = angle[order].tolist()
+                quads = None
+                if self.livery == "band":
+                    mid = t[:, :, None] + r_ct @ self.band_mid                    # (M,3,S)
+                    facing = np.einsum("mik,mik->mk", r_ct @ self.band_nrm, mid) < 0.0
+                    pix = self.project(t[:, :, None] + r_ct @ self.band_pts)      # (M,2S,2)
+                    quads = np.rint(pix[:, self.quad_idx] * _SCALE).astype(np.int32)
+                for m, (k, j) in enumerate(zip(obs.tolist(), tgt.tolist(), strict=True)):
+                    e = ell_i[m]
+                    q = quads[m][facing[m]] if quads is not None else ()
+                    draws[k].append((self.sysids[j], (e[0], e[1], e[2], e[3], angles[m]), q, m))
         targets = range(self.n) if which is None else which
         pad = self._noise_pad
+        picks = self.rng.integers(0, len(self._noise) * pad * pad, self.n).tolist()
         for k in targets:
             img = self.frames[k]
             self._background(img, w2c[k])
-            if len(obs):
-                sel = np.nonzero(obs == k)[0]
-                sel = sel[np.argsort(-t[sel, 2], kind="stable")]          # far to near
-                for m in sel:
-                    cx, cy = centre[m]
-                    r = reach[m]
-                    if cx + r < -1 or cx - r > w or cy + r < -1 or cy - r > h:
-                        continue
-                    self._draw_blimp(img, self.sysids[tgt[m]], centre[m], axes[m], angle[m],
-                                     t[m], r_ct[m])
+            for sysid, ell, q, m in draws[k]:
+                self._draw_blimp(img, sysid, ell, q, t[m], r_ct[m])
             if self.params.noise_sigma > 0:
-                b = int(self.rng.integers(len(self._noise_pos)))
-                dx, dy = (int(v) for v in self.rng.integers(0, pad, 2))
-                cv2.add(img, self._noise_pos[b, dy:dy + h, dx:dx + w], dst=img)
-                cv2.subtract(img, self._noise_neg[b, dy:dy + h, dx:dx + w], dst=img)
+                b, rest = divmod(picks[k], pad * pad)
+                dy, dx = divmod(rest, pad)
+                np.add(img, self._noise[b, dy:dy + h, dx:dx + w], out=img)
         self.frame_index += 1

@@ -49,9 +49,10 @@ class Identity:
 
 
 def _bgr_of_hue(hue: int) -> tuple[int, int, int]:
+    """The drawn colour: channels kept in [16, 239] (the camera's noise never wraps them)."""
     px = np.array([[[hue, BAND_SATURATION, BAND_VALUE]]], np.uint8)
-    b, g, r = cv2.cvtColor(px, cv2.COLOR_HSV2BGR)[0, 0]
-    return int(b), int(g), int(r)
+    b, g, r = (min(max(int(c), 16), 239) for c in cv2.cvtColor(px, cv2.COLOR_HSV2BGR)[0, 0])
+    return b, g, r
 
 
 IDENTITIES: dict[int, Identity] = {

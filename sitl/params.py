@@ -55,6 +55,11 @@ class AirframeParams:
     # roll, pitch, yaw]; linear in N/(m/s) and N.m/(rad/s), quadratic = 0.5 rho Cd A.
     drag_linear: tuple[float, ...] = (0.010, 0.030, 0.030, 0.0006, 0.0006, 0.0010)
     drag_quadratic: tuple[float, ...] = (0.0377, 0.151, 0.151, 0.0001, 0.0031, 0.0031)
+    # Tail fins (two vertical, two horizontal, 0.2 m x 0.2 m each, at x = -0.38 m): side force
+    # -k |u| v_local per plane, k = 0.5 rho CL_alpha A (CL_alpha ~ 3 /rad, A = 0.08 m^2 per
+    # plane). They make straight flight directionally stable against the hull's Munk moment.
+    fin_x_m: float = -0.38
+    fin_k_n_s2_m2: float = 0.144
     rotors: tuple[Rotor, ...] = field(default_factory=default_rotors)
     # Contact points for the room: the gondola's lowest point [m] body FRD.
     gondola_bottom_m: tuple[float, float, float] = (0.0, 0.0, 0.26)

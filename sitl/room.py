@@ -30,11 +30,36 @@ class Room:
         self.n = n
         self._in_contact = np.zeros((n, 6), bool)
         self._pair_contact = np.zeros((n, n), bool)
+        self._reach_m: float | None = None
+        self._next_check_us = 0
 
     def resolve(self, af: Airframes, time_us: int) -> list[Collision]:
+        if self._reach_m is None:
+            a, b, _ = af.params.semi_axes_m
+            self._reach_m = max(a, b, float(np.linalg.norm(af.params.gondola_bottom_m))) + 0.01
+            r = self._reach_m
+            self._inner_lo = np.array([r, r, -self.params.height_m + r])
+            self._inner_hi = np.array([self.params.length_m - r, self.params.width_m - r, -r])
+        events: list[Collision] = []
+        if time_us < self._next_check_us:
+            return events
         events = self._walls(af, time_us)
         if af.n > 1:
             events += self._pairs(af, time_us)
+        # Clearance: how far any hull's bounding sphere is from a wall or another hull. Nothing
+        # can touch before the fastest blimp (plus a 1 m/s margin for its acceleration) closes
+        # it, so the next check waits that long: exact contacts, far fewer checks.
+        gap = min(float(np.min(af.p - self._inner_lo)), float(np.min(self._inner_hi - af.p)))
+        if af.n > 1:
+            d = af.p[:, None, :] - af.p[None, :, :]
+            dist2 = np.sum(d * d, axis=2)
+            np.fill_diagonal(dist2, np.inf)
+            gap = min(gap, float(np.sqrt(dist2.min())) - 2 * self._reach_m)
+        if gap > 0.0 and not events:
+            speed = float(np.sqrt(np.max(np.sum(af.nu[:, :3] ** 2, axis=1))))
+            self._next_check_us = time_us + int(gap / (2.0 * speed + 1.0) * 1e6)
+        else:
+            self._next_check_us = time_us
         return events
 
     def _walls(self, af: Airframes, time_us: int) -> list[Collision]:
@@ -74,10 +99,12 @@ class Room:
     def _pairs(self, af: Airframes, time_us: int) -> list[Collision]:
         a, b, _ = af.params.semi_axes_m
         d = af.p[:, None, :] - af.p[None, :, :]
-        near = np.einsum("ijk,ijk->ij", d, d) < (2 * a) ** 2
+        near = np.sum(d * d, axis=2) < (2 * a) ** 2
+        events: list[Collision] = []
+        if np.count_nonzero(near) == af.n and not self._pair_contact.any():
+            return events                   # only the diagonal: nobody near anybody
         np.fill_diagonal(near, False)
         contact = np.zeros_like(self._pair_contact)
-        events: list[Collision] = []
         if near.any():
             xs = np.array([-0.6 * a, 0.0, 0.6 * a])
             radii = b * np.sqrt(1.0 - (xs / a) ** 2)

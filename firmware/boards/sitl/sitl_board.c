@@ -60,28 +60,31 @@ int sitl_storage_dir(const char *dir)
 
 void sitl_boot(uint64_t now_us)
 {
-    sitl.now_us = now_us;
-    fw_init(now_us);
+    sitl.boot_us = now_us;
+    sitl.now_us = 0;
+    fw_init(0);
 }
+
+static uint64_t since_boot(uint64_t sim_us) { return sim_us > sitl.boot_us ? sim_us - sitl.boot_us : 0; }
 
 void sitl_step(uint64_t now_us, const float in[SITL_IN_COUNT], uint64_t imu_time_us,
                uint64_t alt_time_us, float out[SITL_OUT_COUNT])
 {
-    sitl.now_us = now_us;
+    sitl.now_us = since_boot(now_us);
     if (in[SITL_IN_IMU_NEW] != 0.0f) {
         memcpy(sitl.imu.gyro_rad_s, &in[SITL_IN_GYRO], sizeof sitl.imu.gyro_rad_s);
         memcpy(sitl.imu.accel_m_s2, &in[SITL_IN_ACCEL], sizeof sitl.imu.accel_m_s2);
-        sitl.imu.time_us = imu_time_us;
+        sitl.imu.time_us = since_boot(imu_time_us);
         sitl.imu_new = true;
     }
     if (in[SITL_IN_ALT_NEW] != 0.0f) {
         sitl.alt.range_m = in[SITL_IN_RANGE];
         sitl.alt.valid = in[SITL_IN_ALT_VALID] != 0.0f;
-        sitl.alt.time_us = alt_time_us;
+        sitl.alt.time_us = since_boot(alt_time_us);
         sitl.alt_new = true;
     }
     sitl.battery_v = in[SITL_IN_BATTERY];
-    fw_step(now_us);
+    fw_step(sitl.now_us);
     memcpy(&out[SITL_OUT_ROTOR], sitl.rotors, sizeof sitl.rotors);
     out[SITL_OUT_TX_RADIO] = (float)sitl.tx[HAL_SERIAL_RADIO].len;
     out[SITL_OUT_TX_WIRED] = (float)sitl.tx[HAL_SERIAL_WIRED].len;

@@ -36,9 +36,10 @@ void sitl_board_reset(void);
 /* Keep storage slots in files <dir>/slot<k>.bin (written atomically); "" or NULL: in memory.
  * Returns 0 on success, -1 if the path is too long. */
 int sitl_storage_dir(const char *dir);
-/* Boot: fw_init(now_us). */
+/* Boot at simulator time now_us: board time (hal_time_us) restarts from 0, then fw_init(0).
+ * Every time below is simulator time; the board converts it to time since boot. */
 void sitl_boot(uint64_t now_us);
-/* Reboot (after hal_system_reboot): clears everything but storage, then fw_init(now_us). */
+/* Reboot (after hal_system_reboot): clears everything but storage, then boots at now_us. */
 void sitl_reboot(uint64_t now_us);
 /* One main-loop tick at now_us: take the inputs (samples stamped with their times), run fw_step,
  * fill the outputs. */

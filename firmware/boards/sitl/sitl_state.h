@@ -14,7 +14,8 @@ typedef struct {
 } sitl_fifo_t;
 
 typedef struct {
-    uint64_t now_us;
+    uint64_t now_us;         /* [us] board time since boot (what hal_time_us returns) */
+    uint64_t boot_us;        /* [us] simulator time of the last boot */
     hal_imu_sample_t imu;
     bool imu_new;
     hal_altimeter_sample_t alt;

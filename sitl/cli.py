@@ -1,0 +1,267 @@
+"""`blimp-sitl run --blimps N [--seed S] [--scenario NAME] [--speedup X|max]`: a simulated swarm
+reached exactly like real Wi-Fi blimps (DESIGN.md contract 4): blimp k (MAVLink system id k)
+listens for a ground station on UDP 127.0.0.1:14560+k (any MAVLink client: send first, it answers
+to the sender) and serves its camera as MJPEG at http://127.0.0.1:8600+k/stream.mjpg. Prints the
+endpoints, runs until Ctrl-C (or --duration simulated seconds) and shuts down cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import socket
+import sys
+import threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import cv2
+import numpy as np
+
+from sitl.clock import Clock, parse_speedup
+from sitl.firmware import FirmwareMissing
+from sitl.params import RADIO_PRESETS
+from sitl.scenarios import SCENARIOS
+from sitl.world import World
+
+STEP_S = 0.01          # simulated time between socket polls
+JPEG_QUALITY = 80
+
+
+class FrameHub:
+    """Latest camera frame of one blimp, handed from the simulation loop to HTTP clients."""
+
+    def __init__(self):
+        self.cond = threading.Condition()
+        self.frame: np.ndarray | None = None
+        self.seq = 0
+        self.clients = 0
+        self.closed = False
+
+    def publish(self, frame: np.ndarray) -> None:
+        with self.cond:
+            self.frame = frame.copy()
+            self.seq += 1
+            self.cond.notify_all()
+
+    def wait_next(self, seq: int, timeout_s: float = 1.0) -> tuple[np.ndarray | None, int]:
+        with self.cond:
+            self.cond.wait_for(lambda: self.seq != seq or self.closed, timeout_s)
+            return self.frame, self.seq
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify_all()
+
+
+def _handler(hub: FrameHub):
+    class MjpegHandler(BaseHTTPRequestHandler):
+        def log_message(self, *args) -> None:   # quiet: the simulator prints its own lines
+            pass
+
+        def do_GET(self) -> None:
+            if self.path.split("?")[0] == "/snapshot.jpg":
+                frame, _ = hub.wait_next(-1, 0.0)
+                if frame is None:
+                    frame, _ = hub.wait_next(0, 2.0)
+                if frame is None:
+                    self.send_error(503, "no frame yet")
+                    return
+                data = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])[1]
+                self.send_response(200)
+                self.send_header("Content-Type", "image/jpeg")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data.tobytes())
+                return
+            if self.path.split("?")[0] != "/stream.mjpg":
+                self.send_error(404, "try /stream.mjpg or /snapshot.jpg")
+                return
+            self.send_response(200)
+            self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+            self.send_header("Cache-Control", "no-cache")
+            self.end_headers()
+            with hub.cond:
+                hub.clients += 1
+            seq = 0
+            try:
+                while not hub.closed:
+                    frame, seq_new = hub.wait_next(seq)
+                    if frame is None or seq_new == seq:
+                        continue
+                    seq = seq_new
+                    data = cv2.imencode(".jpg", frame,
+                                        [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])[1].tobytes()
+                    self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\n"
+                                     + f"Content-Length: {len(data)}\r\n\r\n".encode()
+                                     + data + b"\r\n")
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+            finally:
+                with hub.cond:
+                    hub.clients -= 1
+
+    return MjpegHandler
+
+
+class Endpoints:
+    """UDP MAVLink sockets and MJPEG servers of every blimp."""
+
+    def __init__(self, world: World, host: str, mavlink_base: int, video_base: int):
+        self.world = world
+        self.socks: list[socket.socket] = []
+        self.peers: list[tuple | None] = []
+        self.hubs: list[FrameHub] = []
+        self.servers: list[ThreadingHTTPServer] = []
+        self.threads: list[threading.Thread] = []
+        try:
+            for k in world.sysids:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.bind((host, mavlink_base + k))
+                s.setblocking(False)
+                self.socks.append(s)
+                self.peers.append(None)
+                hub = FrameHub()
+                self.hubs.append(hub)
+                srv = ThreadingHTTPServer((host, video_base + k), _handler(hub))
+                srv.daemon_threads = True
+                self.servers.append(srv)
+                th = threading.Thread(target=srv.serve_forever, name=f"mjpeg-{k}", daemon=True)
+                th.start()
+                self.threads.append(th)
+        except OSError:
+            self.close()
+            raise
+        self._frame_time_us = -1
+
+    def pump_in(self) -> None:
+        for i, s in enumerate(self.socks):
+            while True:
+                try:
+                    data, addr = s.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                self.peers[i] = addr
+                self.world.link(i + 1).write(data)
+
+    def pump_out(self) -> None:
+        for i, s in enumerate(self.socks):
+            data = self.world.link(i + 1).read()
+            if data and self.peers[i] is not None:
+                for start in range(0, len(data), 1400):
+                    try:
+                        s.sendto(data[start:start + 1400], self.peers[i])
+                    except OSError:
+                        break
+        w = self.world
+        if w.cameras is not None and w.frame_time_us != self._frame_time_us:
+            self._frame_time_us = w.frame_time_us
+            for i, hub in enumerate(self.hubs):
+                if hub.clients > 0 or hub.frame is None:
+                    hub.publish(w.cameras.frames[i])
+
+    def close(self) -> None:
+        for hub in self.hubs:
+            hub.close()
+        for srv in self.servers:
+            srv.shutdown()
+            srv.server_close()
+        for s in self.socks:
+            s.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="blimp-sitl", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a simulated swarm with UDP MAVLink and MJPEG endpoints")
+    run.add_argument("--blimps", type=int, default=3, help="number of blimps (1..12)")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--scenario", default="line", choices=sorted(SCENARIOS))
+    run.add_argument("--speedup", default="1", help="X simulated seconds per wall second, or max")
+    run.add_argument("--radio", default="wifi", choices=sorted(RADIO_PRESETS))
+    run.add_argument("--livery", default="band", choices=["band", "tinted"])
+    run.add_argument("--aruco", action="store_true", help="ArUco markers on the bands")
+    run.add_argument("--log", default=None, help="ground-truth CSV path")
+    run.add_argument("--duration", type=float, default=math.inf,
+                     help="stop after this many simulated seconds (default: until Ctrl-C)")
+    run.add_argument("--host", default="127.0.0.1")
+    run.add_argument("--mavlink-port-base", type=int, default=14560)
+    run.add_argument("--video-port-base", type=int, default=8600)
+    return ap
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from sitl.params import SimParams
+
+    try:
+        speedup = parse_speedup(args.speedup)
+    except ValueError as exc:
+        print(f"blimp-sitl: {exc}", file=sys.stderr)
+        return 2
+    if not 1 <= args.blimps <= 12:
+        print(f"blimp-sitl: --blimps must be in 1..12, got {args.blimps}", file=sys.stderr)
+        return 2
+    params = SimParams()
+    if args.aruco:
+        params = replace(params, camera=replace(params.camera, aruco=True))
+    try:
+        world = World(args.blimps, seed=args.seed, scenario=args.scenario, params=params,
+                      radio=args.radio, log_path=args.log, livery=args.livery)
+    except FirmwareMissing as exc:
+        print(f"blimp-sitl: the firmware is not available ({exc}); try `make sitl`",
+              file=sys.stderr)
+        return 1
+    try:
+        ends = Endpoints(world, args.host, args.mavlink_port_base, args.video_port_base)
+    except OSError as exc:
+        world.close()
+        print(f"blimp-sitl: cannot open the endpoints: {exc}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+    old = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(f"blimp-sitl: {args.blimps} blimps, scenario {args.scenario}, seed {args.seed}, "
+          f"radio {args.radio}, speedup {args.speedup}", flush=True)
+    for k in world.sysids:
+        print(f"  blimp {k}: mavlink udp:{args.host}:{args.mavlink_port_base + k} (sysid {k})  "
+              f"camera http://{args.host}:{args.video_port_base + k}/stream.mjpg", flush=True)
+    print("  Ctrl-C to stop", flush=True)
+    clock = Clock(speedup)
+    end_us = math.inf if math.isinf(args.duration) else int(args.duration * 1e6)
+    warned_at_us = -10**12
+    try:
+        while not stop.is_set() and world.time_us < end_us:
+            ends.pump_in()
+            world.step(STEP_S)
+            ends.pump_out()
+            clock.wait_until(world.time_us)
+            if clock.behind_s > 1.0 and world.time_us - warned_at_us > 10_000_000:
+                warned_at_us = world.time_us
+                print(f"blimp-sitl: {clock.behind_s:.1f} s behind --speedup {args.speedup} "
+                      f"(the CPU does not keep up; simulated time stays exact)", flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        ends.close()
+        sim_s = world.time_us * 1e-6
+        collisions = len(world.collisions)
+        world.close()
+        print(f"blimp-sitl: stopped after {sim_s:.1f} simulated s, {collisions} collisions",
+              flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "run":
+        return run(args)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""`blimp-sitl run` serves each blimp like a real Wi-Fi blimp (issue 4): a plain pymavlink client
+on UDP 14560+k (here a free port base) gets heartbeats from system id k and can arm it; a plain
+OpenCV VideoCapture reads the MJPEG stream at 8600+k; Ctrl-C (SIGINT) shuts it down cleanly.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+from .conftest import needs_firmware
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_base(count: int, kind: int) -> int:
+    for _ in range(50):
+        base = random.randint(20000, 60000)
+        try:
+            socks = []
+            for k in range(1, count + 1):
+                s = socket.socket(socket.AF_INET, kind)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port range")
+
+
+@needs_firmware
+def test_run_serves_mavlink_and_video_and_stops_on_ctrl_c():
+    mav_base = free_base(2, socket.SOCK_DGRAM)
+    video_base = free_base(2, socket.SOCK_STREAM)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl", "run", "--blimps", "2", "--seed", "3",
+         "--mavlink-port-base", str(mav_base), "--video-port-base", str(video_base)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        banner = [proc.stdout.readline() for _ in range(4)]
+        assert f"udp:127.0.0.1:{mav_base + 2} (sysid 2)" in "".join(banner)
+        assert f"http://127.0.0.1:{video_base + 2}/stream.mjpg" in "".join(banner)
+        # A plain pymavlink client, no ground station of ours.
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{mav_base + 2}", source_system=255)
+        conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS,
+                                mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+        assert hb is not None and hb.get_srcSystem() == 2
+        assert hb.type == mavutil.mavlink.MAV_TYPE_AIRSHIP
+        conn.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                   1, 0, 0, 0, 0, 0, 0)
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        conn.close()
+        # A plain OpenCV client on the MJPEG stream.
+        cap = cv2.VideoCapture(f"http://127.0.0.1:{video_base + 2}/stream.mjpg")
+        ok, frame = cap.read()
+        cap.release()
+        assert ok and frame.shape == (240, 320, 3)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        assert proc.returncode == 0
+        assert "stopped after" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["run", "--blimps", "0"], "--blimps must be in 1..12"),   # no blimp
+    (["run", "--speedup", "fast"], "speedup"),                  # not a number nor max
+])
+def test_run_refuses_bad_arguments(argv, message, capsys):
+    from sitl.cli import main
+
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
