@@ -22,7 +22,7 @@ help:
 	@sed -n '3,10p' Makefile
 
 setup:
-	@$(SETUP) debs build cross bench
+	@$(SETUP) debs build cross bench qemu
 	@$(SETUP) venv
 
 venv:
@@ -34,22 +34,22 @@ $(DIALECT_STAMP): mavlink_dialect/blimp.xml mavlink_dialect/__init__.py | venv
 dialect: venv $(DIALECT_STAMP)
 
 test: venv dialect
-	@$(SETUP) debs build cross bench
-	@$(MAKE) --no-print-directory fw-host fw-arm
+	@$(SETUP) debs build cross bench qemu
+	@$(MAKE) --no-print-directory fw-host fw-arm fw-stm32
 	@$(PY) -m pytest
 
 demo: venv dialect
 	@$(PY) tools/demo.py
 
 bench: venv dialect
-	@$(SETUP) debs build bench
+	@$(SETUP) debs build cross bench qemu
 	@$(PY) bench/run_all.py
 
 sitl: venv dialect
 	@$(MAKE) --no-print-directory fw-sitl
 
-firmware:
-	@echo "make firmware: the flight board is not built yet (STM32F405 board issue)."; exit 1
+firmware: venv
+	@$(MAKE) --no-print-directory fw-stm32
 
 clean:
 	rm -rf $(BUILD)

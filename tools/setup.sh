@@ -11,6 +11,7 @@ declare -A DEBS=(
   [build]="gcc make"
   [cross]="gcc-arm-none-eabi libnewlib-arm-none-eabi"
   [bench]="valgrind"
+  [qemu]="qemu-system-arm"
 )
 
 venv() {
