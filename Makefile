@@ -22,7 +22,7 @@ help:
 	@sed -n '3,10p' Makefile
 
 setup:
-	@$(SETUP) debs build cross bench qemu
+	@$(SETUP) debs build cross bench qemu ui
 	@$(SETUP) venv
 
 venv:
@@ -34,7 +34,7 @@ $(DIALECT_STAMP): mavlink_dialect/blimp.xml mavlink_dialect/__init__.py | venv
 dialect: venv $(DIALECT_STAMP)
 
 test: venv dialect
-	@$(SETUP) debs build cross bench qemu
+	@$(SETUP) debs build cross bench qemu ui
 	@$(MAKE) --no-print-directory fw-host fw-arm fw-stm32
 	@$(PY) -m pytest
 

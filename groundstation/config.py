@@ -18,6 +18,7 @@ DEFAULT_IMAGE_SIZE_PX = (320, 240)
 DEFAULT_HFOV_RAD = math.radians(70.0)
 # Visual identity contract: the band's vertical extent is the envelope diameter D = 0.4 m.
 DEFAULT_L0_M = 0.4
+DEFAULT_ENVELOPE_LENGTH_M = 0.8
 # Saturated hues (OpenCV HSV, hue in [0, 180)) used when the simulator's table is unavailable.
 FALLBACK_HUES = (0, 60, 120, 30, 150, 90, 15, 105, 135, 45, 75, 165, 8, 52, 112, 142)
 FALLBACK_HUE_HALF_WIDTH = 6
@@ -68,6 +69,10 @@ class Gains:
 class Formation:
     d_setpoint_m: float = 1.5           # paper: d_setpoint = 1.5 m
     psi_setpoint_rad: float = 0.0       # paper: psi_setpoint = 0
+    # Beyond the paper: with two or more followers of one leader, each gets a bearing slot
+    # (+s, -s, +2s, ...) so that they trail it side by side instead of converging on the same
+    # point behind it (and bumping). 0 gives the paper's psi_setpoint for every follower.
+    slot_bearing_rad: float = 0.25
     height_m: float = 1.2               # height target when the leader's height is unknown
     height_offset_m: float = 0.0        # follower height = leader height + offset
     control_rate_hz: float = 20.0       # BLIMP_SETPOINT rate to each blimp
@@ -80,12 +85,15 @@ class Formation:
 @dataclass(frozen=True)
 class Identity:
     """How a blimp looks to the others: colour band hue range (OpenCV HSV, hue 0..179, wraps
-    when lo > hi) and/or an ArUco id (DICT_4X4_50) of side `aruco_size_m`."""
+    when lo > hi) and/or an ArUco id (DICT_4X4_50) of side `aruco_size_m`. `tinted`: the whole
+    envelope is in the identity colour (visible from any side; the band alone hides behind the
+    envelope's end caps when seen near the nose or tail axis)."""
     hue_range: tuple[int, int] | None = None
     aruco_id: int | None = None
     aruco_size_m: float = 0.1
     sat_min: int = 110
     val_min: int = 60
+    tinted: bool = False  # the whole envelope wears the colour (not only the band)
 
 
 @dataclass(frozen=True)
@@ -118,6 +126,7 @@ class BlimpConfig:
     identity: Identity
     calibration: Calibration
     l0_m: float = DEFAULT_L0_M           # L0 of eqs (1)-(3) as seen by the others
+    envelope_length_m: float = DEFAULT_ENVELOPE_LENGTH_M
 
 
 @dataclass(frozen=True)
@@ -258,13 +267,14 @@ class _Reader:
             raise self.fail(path + (key,), f"must be within [{lo}, {hi}], got {value}")
         return value
 
-    def string(self, data: dict, path: tuple, key: str, default: str | None = None) -> str:
+    def string(self, data: dict, path: tuple, key: str, default: str | None = None,
+               allow_int: bool = False) -> str:
         if key not in data:
             if default is None:
                 raise self.fail(path + (key,), "missing (required)")
             return default
         value = data[key]
-        if isinstance(value, int) and not isinstance(value, bool):
+        if allow_int and isinstance(value, int) and not isinstance(value, bool) and value >= 0:
             return str(value)  # a camera device index
         if not isinstance(value, str) or not value.strip():
             raise self.fail(path + (key,), f"expected a non-empty string, got {value!r}")
@@ -317,13 +327,16 @@ class _Reader:
         values = {}
         for f in fields(Formation):
             if f.name in data:
-                signed = f.name in ("psi_setpoint_rad", "height_offset_m")
+                signed = f.name in ("psi_setpoint_rad", "height_offset_m", "slot_bearing_rad")
                 values[f.name] = self.number(data, path, f.name, positive=not signed)
         return Formation(**{**base.__dict__, **values})
 
     def identity(self, data: Any, path: tuple) -> Identity:
         data = self.table(data, path, {"hue_range", "aruco_id", "aruco_size_m", "sat_min",
-                                       "val_min"})
+                                       "val_min", "tinted"})
+        tinted = data.get("tinted", False)
+        if not isinstance(tinted, bool):
+            raise self.fail(path + ("tinted",), f"expected true or false, got {tinted!r}")
         hue = None
         if "hue_range" in data:
             hue = self.pair(data, path, "hue_range", integer=True)
@@ -336,7 +349,7 @@ class _Reader:
             raise self.fail(path, "needs hue_range and/or aruco_id")
         return Identity(hue, aruco, self.number(data, path, "aruco_size_m", 0.1, positive=True),
                         self.integer(data, path, "sat_min", 110, 0, 255),
-                        self.integer(data, path, "val_min", 60, 0, 255))
+                        self.integer(data, path, "val_min", 60, 0, 255), tinted)
 
     def calibration(self, data: Any, path: tuple, l0_m: float) -> Calibration:
         data = self.table(data, path, {"d0_m", "l0_f_px", "focal_px", "principal_point_px",
@@ -366,7 +379,7 @@ class _Reader:
 
     def blimp(self, data: Any, path: tuple) -> BlimpConfig:
         data = self.table(data, path, {"sysid", "mavlink", "camera", "identity", "l0_m",
-                                       "calibration"})
+                                       "envelope_length_m", "calibration"})
         sysid = self.integer(data, path, "sysid", lo=1, hi=254)
         l0 = self.number(data, path, "l0_m", DEFAULT_L0_M, positive=True)
         if "identity" not in data:
@@ -374,11 +387,13 @@ class _Reader:
         return BlimpConfig(
             sysid=sysid,
             mavlink_url=self.string(data, path, "mavlink"),
-            camera=self.string(data, path, "camera"),
+            camera=self.string(data, path, "camera", allow_int=True),
             identity=self.identity(data["identity"], path + ("identity",)),
             calibration=self.calibration(data.get("calibration", {}), path + ("calibration",),
                                          l0),
-            l0_m=l0)
+            l0_m=l0,
+            envelope_length_m=self.number(data, path, "envelope_length_m",
+                                          DEFAULT_ENVELOPE_LENGTH_M, positive=True))
 
     def swarm(self, data: dict) -> SwarmConfig:
         data = self.table(data, (), {"blimp", "formation", "gains", "swarm"})
@@ -436,37 +451,41 @@ def load_swarm(path: str | Path) -> SwarmConfig:
 
 # ---------------------------------------------------------------------------------------------
 
-def sitl_identity(sysid: int) -> Identity:
-    """The simulator's identity for `sysid` (sitl/identity.py when present, else our table)."""
+def sitl_identity(sysid: int, tinted: bool = False, aruco: bool = False) -> Identity:
+    """The simulator's identity for `sysid` (sitl/identity.py when present, else our table);
+    `aruco`: the simulator draws markers (id = sysid) on the bands."""
+    marker = sysid if aruco and sysid < 50 else None
     try:
         from sitl import identity as table  # the simulator's contract table
-        return table_identity(table, sysid)
+        return table_identity(table, sysid, tinted, marker)
     except (ImportError, AttributeError, KeyError, TypeError, ValueError):
         hue = FALLBACK_HUES[(sysid - 1) % len(FALLBACK_HUES)]
         lo, hi = (hue - FALLBACK_HUE_HALF_WIDTH) % 180, (hue + FALLBACK_HUE_HALF_WIDTH) % 180
-        return Identity((lo, hi), sysid if sysid < 50 else None)
+        return Identity((lo, hi), marker, tinted=tinted)
 
 
-def table_identity(table: Any, sysid: int) -> Identity:
-    """Read sitl.identity's entry for sysid; accepts `hue_range(sysid)` or `IDENTITIES[sysid]`."""
-    if hasattr(table, "hue_range"):
-        lo, hi = table.hue_range(sysid)
-    else:
-        entry = table.IDENTITIES[sysid]
-        lo, hi = entry.hue_range if hasattr(entry, "hue_range") else entry["hue_range"]
-    return Identity((int(lo), int(hi)), sysid if sysid < 50 else None)
+def table_identity(table: Any, sysid: int, tinted: bool = False,
+                   aruco_id: int | None = None) -> Identity:
+    """Read sitl.identity's entry for sysid (hue range, saturation and value floors)."""
+    lo, hi = table.hue_range(sysid)
+    return Identity((int(lo), int(hi)), aruco_id, float(getattr(table, "ARUCO_SIZE_M", 0.1)),
+                    int(getattr(table, "SAT_MIN", 110)), int(getattr(table, "VAL_MIN", 60)),
+                    tinted)
 
 
 def sitl_config(n: int, host: str = "127.0.0.1", formation: Formation | None = None,
-                gains: Gains | None = None, signing_key: bytes | None = None) -> SwarmConfig:
+                gains: Gains | None = None, signing_key: bytes | None = None,
+                tinted: bool = False, aruco: bool = False, mavlink_port_base: int = 14560,
+                video_port_base: int = 8600) -> SwarmConfig:
     """`blimp-gs fly --sitl N`: blimp k (1..N) at udpout:host:14560+k, camera at
     http://host:8600+k/stream.mjpg, the simulator's identities and the contract camera."""
     if not 1 <= n <= 16:
         raise ValueError(f"--sitl takes 1..16 blimps, got {n}")
     blimps = tuple(
-        BlimpConfig(sysid=k, mavlink_url=f"udpout:{host}:{14560 + k}",
-                    camera=f"http://{host}:{8600 + k}/stream.mjpg",
-                    identity=sitl_identity(k), calibration=default_calibration())
+        BlimpConfig(sysid=k, mavlink_url=f"udpout:{host}:{mavlink_port_base + k}",
+                    camera=f"http://{host}:{video_port_base + k}/stream.mjpg",
+                    identity=sitl_identity(k, tinted, aruco),
+                    calibration=default_calibration())
         for k in range(1, n + 1))
     return SwarmConfig(blimps=blimps, formation=formation or Formation(),
                        gains=gains or Gains(), signing_key=signing_key, source=f"--sitl {n}")

@@ -8,7 +8,7 @@ The forward-force feed-forward inverts eq (4) (see docs/groundstation.md). PIDs 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
 
 from groundstation.config import Formation, Gains, PidGains
@@ -71,12 +71,12 @@ class Setpoint:
     height_m: float = 0.0
 
     def finite(self) -> Setpoint:
-        """Never send NaN/Inf (the firmware refuses them): a non-finite field becomes 0."""
-        values = {k: (v if math.isfinite(v) else 0.0) for k, v in
-                  (("force_x_n", self.force_x_n), ("force_z_n", self.force_z_n),
-                   ("torque_z_nm", self.torque_z_nm), ("pitch_rad", self.pitch_rad),
-                   ("height_m", self.height_m))}
-        return replace(self, **values)
+        """Never send NaN/Inf (the firmware refuses them, then times out): a setpoint with a
+        non-finite field becomes HOLD (hold the current height), never a made-up 0 that would
+        send the blimp to the floor."""
+        fields_ = (self.force_x_n, self.force_z_n, self.torque_z_nm, self.pitch_rad,
+                   self.height_m)
+        return self if all(math.isfinite(v) for v in fields_) else hold_setpoint(self.target_sysid)
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,8 @@ def height_target(inp: FollowerInputs, formation: Formation) -> float:
 
 
 def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysid: int,
-                  inp: FollowerInputs, dt_s: float) -> tuple[FollowerState, Setpoint]:
+                  inp: FollowerInputs, dt_s: float,
+                  psi_setpoint_rad: float | None = None) -> tuple[FollowerState, Setpoint]:
     """Eqs (5), (6), (8) with the eq (4) feed-forward, for a follower that sees its leader.
     Sign conventions: d > d_setpoint -> positive closing speed -> nose up pitch target and
     forward force; leader to the right (psi > 0) -> positive torque (nose right, FRD)."""
@@ -121,9 +122,9 @@ def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysi
     # regulate the motion relative to the leader; the integral carries the leader's speed
     closing_m_s = -track.range_rate_m_s
     speed, pitch = pid_step(state.speed, gains.speed, v_cmd, closing_m_s, dt_s)
-    # eq (8): bearing to yaw torque (psi_setpoint = 0)
-    yaw, torque = pid_step(state.yaw, gains.yaw, formation.psi_setpoint_rad, track.bearing_rad,
-                           dt_s)
+    # eq (8): bearing to yaw torque (psi_setpoint = 0, or the follower's formation slot)
+    psi_set = formation.psi_setpoint_rad if psi_setpoint_rad is None else psi_setpoint_rad
+    yaw, torque = pid_step(state.yaw, gains.yaw, psi_set, track.bearing_rad, dt_s)
     force = forward_feed_forward(gains, pitch, v_cmd, inp.own_pitch_rad)
     new = FollowerState(dist, speed, yaw, v_cmd)
     return new, Setpoint(sysid, SetpointMode.FOLLOWER, force_x_n=force, torque_z_nm=torque,

@@ -33,15 +33,35 @@ class RelativePosition:
 
 
 def relative_position(det: Detection, cal: Calibration) -> RelativePosition:
-    """Eqs (2)-(3) for one detection; L0 is the real length behind the detection's l_f."""
+    """Eqs (2)-(3) for one detection; L0 is the real length behind the detection's l_f.
+    A whole-envelope silhouette (tinted livery) is corrected for perspective, see below."""
     i0, j0 = cal.principal_point_px
     i, j = det.centre_px
     l0, lf = det.reference_m, det.length_px
     z = cal.focal_px * l0 / lf
     x = l0 * (i - i0) / lf
     y = l0 * (j - j0) / lf
+    if det.method == "silhouette" and det.body_length_m > l0:
+        x, y, z = _silhouette_correction(det, cal, x, y, z)
     d = math.hypot(x, z)
     return RelativePosition(x, y, z, d, math.asin(x / d))
+
+
+def _silhouette_correction(det: Detection, cal: Calibration, x: float, y: float,
+                           z: float) -> tuple[float, float, float]:
+    """Beyond the paper: an ellipsoid's outline is the tangent cone's, so its apparent diameter
+    at centre range t is f D / sqrt(t^2 - a^2), where a is the semi-axis along the line of
+    sight (L/2 seen end-on, D/2 seen from the side). Eq (2) thus gives sqrt(t^2 - a^2); the
+    outline's aspect w/h = sqrt(L^2 sin^2 phi + D^2 cos^2 phi) / D gives the view angle phi
+    and so a. At 1.5 m end-on this is a 3.6 % correction, at 1 m 8 %."""
+    big, small = det.body_length_m / 2.0, det.reference_m / 2.0
+    aspect = det.bbox_px[2] / det.length_px if det.length_px > 0 else 1.0
+    ratio2 = (det.body_length_m / det.reference_m) ** 2
+    sin2 = min(max((aspect * aspect - 1.0) / (ratio2 - 1.0), 0.0), 1.0)
+    a2 = big * big * (1.0 - sin2) + small * small * sin2
+    rng = math.sqrt(x * x + y * y + z * z)
+    scale = math.sqrt(rng * rng + a2) / rng
+    return x * scale, y * scale, z * scale
 
 
 def bearing_only(det: Detection, cal: Calibration) -> float:
@@ -138,7 +158,7 @@ class Track:
                       gate: float) -> bool:
         y = z - H @ self.x
         S = H @ self.P @ H.T + R
-        m2 = float(y.T @ np.linalg.solve(S, y))
+        m2 = (y.T @ np.linalg.solve(S, y)).item()
         if not math.isfinite(m2) or m2 > gate:
             self.rejected_in_row += 1
             self.rejected += 1
@@ -152,10 +172,11 @@ class Track:
     def update(self, t_s: float, det: Detection | None, yaw_rate_rad_s: float = 0.0) -> bool:
         """Advance to t_s and fuse a detection of this target (None: not seen in this frame).
         Returns True when a measurement was accepted."""
-        self.predict(t_s, yaw_rate_rad_s)
-        if det is None or det.length_px <= 0.0:
-            return False
         stale = self.x is None or self.age(t_s) > self.p.bridge_s
+        if not stale:  # a stale track restarts on its next detection: nothing to predict
+            self.predict(t_s, yaw_rate_rad_s)
+        if det is None or not det.length_px > 0.0:
+            return False
         if det.clipped:
             if stale:
                 return False

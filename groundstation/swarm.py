@@ -1,9 +1,8 @@
-"""Swarm roles and the leader switch of the paper ("Leader Switch Algorithm", Fig. 5) as explicit
-tables: the switch waits for mutual visibility between the current and the new leader, else a
-leader-selection error tells the operator to yaw the leader; the blimp not involved scans
-(SEARCHING: rotates) until it sees the new leader, then follows. Also the turn rule (next
-waypoint left -> blimp i+1, right -> i+2), leader search with a lost-leader alert, the switch
-assistant (beyond the paper) and the BLIMP_SWARM_ROLE content. Time is passed in.
+"""Swarm roles and the paper's leader switch ("Leader Switch Algorithm", Fig. 5) as explicit
+tables: the switch waits for mutual visibility of the current and new leader, else the leader-
+selection error; the blimp not involved searches (rotates) until it sees the new leader. Also the
+turn rule (next waypoint left -> i+1, right -> i+2), the lost-leader alert, the switch assistant
+(beyond the paper) and the BLIMP_SWARM_ROLE content. Time is passed in.
 """
 
 from __future__ import annotations
@@ -31,6 +30,8 @@ class AlertKind(Enum):
     LEADER_SELECTION = "leader_selection"   # the paper's Fig. 4 error
     LOST_LEADER = "lost_leader"             # a search ran past its timeout
     SWITCH_REFUSED = "switch_refused"       # a request naming no blimp of the swarm
+    CAMERA_LOST = "camera_lost"             # no frame from a blimp's camera (it searches)
+    LINK_LOST = "link_lost"                 # no telemetry from a blimp
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ BORDER_MARGIN_PX = 1
 MIN_BAND_AREA_PX = 12
 MIN_BAND_HEIGHT_PX = 3
 MIN_PIECE_AREA_PX = 3
+MIN_BAND_FILL = 0.2          # band area / bounding box below this: a crescent
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,7 @@ class Target:
     sysid: int
     identity: Identity
     l0_m: float
+    envelope_length_m: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -37,8 +39,16 @@ class Detection:
     reference_m: float                  # the real length behind l_f (L0)
     area_px: float
     clipped: bool                       # touches the border: bearing usable, l_f is not
-    method: str                         # "band" or "aruco"
+    method: str                         # "band", "silhouette" (tinted envelope) or "aruco"
     bbox_px: tuple[int, int, int, int]  # x, y, w, h (for drawing)
+    body_length_m: float = 0.0          # silhouette: the envelope's length (for eq 2's
+                                        # perspective correction in estimate.py)
+
+
+def _hues(hue_range: tuple[int, int]) -> np.ndarray:
+    """The hues (0..179) of an inclusive range that wraps through 0 when lo > hi."""
+    lo, hi = hue_range
+    return np.arange(lo, hi + 1) if lo <= hi else np.r_[np.arange(lo, 180), np.arange(0, hi + 1)]
 
 
 def _hue_mask(hsv: np.ndarray, identity: Identity) -> np.ndarray:
@@ -55,6 +65,37 @@ class BandDetector:
 
     def __init__(self, targets: list[Target]):
         self.targets = [t for t in targets if t.identity.hue_range is not None]
+        # One pass for all targets when their hue ranges are disjoint and share the saturation
+        # and value floors (the simulator's table): a hue -> target lookup table, then a
+        # histogram says which targets are in the frame at all; only those get a mask.
+        self._lut: np.ndarray | None = None
+        floors = {(t.identity.sat_min, t.identity.val_min) for t in self.targets}
+        if self.targets and len(self.targets) < 255 and len(floors) == 1:
+            lut = np.zeros(256, np.uint8)
+            disjoint = True
+            for k, t in enumerate(self.targets, start=1):
+                hues = _hues(t.identity.hue_range)
+                disjoint &= not lut[hues].any()
+                lut[hues] = k
+            if disjoint:
+                self._lut = lut
+                self._floor = floors.pop()
+
+    def _masks(self, hsv: np.ndarray):
+        """(target, mask) for each target whose hue is in the frame."""
+        if self._lut is None:
+            for target in self.targets:
+                yield target, _hue_mask(hsv, target.identity)
+            return
+        s_min, v_min = self._floor
+        strong = cv2.inRange(hsv, (0, s_min, v_min), (255, 255, 255))
+        labels = cv2.bitwise_and(cv2.LUT(cv2.extractChannel(hsv, 0), self._lut), strong)
+        # which targets are there at all: a quarter of the pixels (every second one of every
+        # second row) holds about a quarter of a blob's MIN_BAND_AREA_PX
+        present = np.bincount(labels[::2, ::2].ravel(), minlength=len(self.targets) + 1)
+        for k, target in enumerate(self.targets, start=1):
+            if present[k] >= MIN_BAND_AREA_PX // 4:
+                yield target, cv2.inRange(labels, k, k)
 
     def detect(self, frame_bgr: np.ndarray, hsv: np.ndarray | None = None,
                gray: np.ndarray | None = None) -> list[Detection]:
@@ -64,12 +105,17 @@ class BandDetector:
             gray = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
         height, width = hsv.shape[:2]
         found = []
-        for target in self.targets:
-            mask = _hue_mask(hsv, target.identity)
-            n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        for target, mask in self._masks(hsv):
+            rx, ry, rw, rh = cv2.boundingRect(mask)  # blobs only in here: label just that
+            if rw == 0 or rh == 0:
+                continue
+            n, _, stats, _ = cv2.connectedComponentsWithStats(mask[ry:ry + rh, rx:rx + rw],
+                                                              connectivity=8)
             if n <= 1:
                 continue
-            blobs = stats[1:]
+            blobs = stats[1:].copy()
+            blobs[:, cv2.CC_STAT_LEFT] += rx
+            blobs[:, cv2.CC_STAT_TOP] += ry
             best = int(np.argmax(blobs[:, cv2.CC_STAT_AREA]))
             x, y, w, h, area = (int(v) for v in blobs[best])
             if area < MIN_BAND_AREA_PX or h < MIN_BAND_HEIGHT_PX:
@@ -89,12 +135,22 @@ class BandDetector:
             x, y, w, h = int(x1), int(y1), int(x2 - x1), int(y2 - y1)
             clipped = (y <= BORDER_MARGIN_PX or y + h >= height - BORDER_MARGIN_PX
                        or x <= BORDER_MARGIN_PX or x + w >= width - BORDER_MARGIN_PX)
+            # a band seen near the body axis shows as a thin crescent at the rim: neither its
+            # height nor its centre is the body's (bearing only, like a clipped one)
+            if not target.identity.tinted and area < MIN_BAND_FILL * w * h:
+                # a ring (the rim seen along the axis) is symmetric, a crescent is one-sided
+                cols = np.count_nonzero(mask[y:y + h, x:x + w], axis=0).astype(np.float64)
+                centroid = float((cols * (np.arange(w) + 0.5)).sum() / max(cols.sum(), 1.0))
+                if abs(centroid - w / 2.0) > 0.15 * w:
+                    clipped = True
             # the band's vertical extent (a strip in a side view, a ring seen along the body
             # axis: both span D), to a fraction of a pixel from the saturation profile
             length = _vertical_extent(gray, hsv, mask, x, y, w, h)
+            tinted = target.identity.tinted
             found.append(Detection(target.sysid, (x + w / 2.0, y + h / 2.0),
-                                   length, target.l0_m, float(area), clipped, "band",
-                                   (x, y, w, h)))
+                                   length, target.l0_m, float(area), clipped,
+                                   "silhouette" if tinted else "band", (x, y, w, h),
+                                   target.envelope_length_m if tinted else 0.0))
         return found
 
 
@@ -205,19 +261,26 @@ class ArucoDetector:
 
 class BlimpDetector:
     """Every target in a frame: band detections first (larger, so finer l_f); ArUco where a
-    target has no band or its band was not found."""
+    target's band was not found: every frame for targets known only by a marker, every
+    `aruco_every`-th frame for targets that also have a band (ArUco costs about a band pass)."""
 
-    def __init__(self, targets: list[Target]):
+    def __init__(self, targets: list[Target], aruco_every: int = 4):
         self.band = BandDetector(targets)
         self.aruco = ArucoDetector(targets)
-        self.need_aruco = bool(self.aruco.by_id)
+        self.marker_only = {t.sysid for t in targets
+                            if t.identity.hue_range is None and t.identity.aruco_id is not None}
+        self.with_marker = {t.sysid for t in targets if t.identity.aruco_id is not None}
+        self.aruco_every = max(1, aruco_every)
+        self.frames = 0
 
     def detect(self, frame_bgr: np.ndarray) -> list[Detection]:
-        if frame_bgr is None or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3 \
-                or frame_bgr.size == 0:
+        if not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3 \
+                or frame_bgr.shape[2] != 3 or frame_bgr.size == 0 or frame_bgr.dtype != np.uint8:
             return []
+        self.frames += 1
         found = {d.sysid: d for d in self.band.detect(frame_bgr)}
-        if self.need_aruco and len(found) < len(self.aruco.by_id):
+        unseen = self.with_marker - found.keys()
+        if unseen and (unseen & self.marker_only or self.frames % self.aruco_every == 0):
             for det in self.aruco.detect(frame_bgr):
                 if det.sysid not in found:
                     found[det.sysid] = det
@@ -226,4 +289,5 @@ class BlimpDetector:
 
 def targets_for(observer_sysid: int, blimps) -> list[Target]:
     """The targets a blimp's camera looks for: every other blimp of the swarm."""
-    return [Target(b.sysid, b.identity, b.l0_m) for b in blimps if b.sysid != observer_sysid]
+    return [Target(b.sysid, b.identity, b.l0_m, b.envelope_length_m) for b in blimps
+            if b.sysid != observer_sysid]

@@ -190,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--host", default="127.0.0.1")
     run.add_argument("--mavlink-port-base", type=int, default=14560)
     run.add_argument("--video-port-base", type=int, default=8600)
+    run.add_argument("--qemu", action="store_true",
+                     help="fly the flashed STM32F405 image in QEMU over HIL (docs/board.md)")
     return ap
 
 
@@ -206,6 +208,10 @@ def run(args) -> int:
     if not 1 <= args.blimps <= 12:
         print(f"blimp-sitl: --blimps must be in 1..12, got {args.blimps}", file=sys.stderr)
         return 2
+    if args.qemu:   # the flashed image in QEMU over HIL: tools/flash/hil.py (issue 8)
+        from tools.flash.hil import run_swarm
+        return run_swarm(args.blimps, args.seed, args.scenario, args.host,
+                         args.mavlink_port_base, args.duration)
     params = SimParams()
     if args.aruco:
         params = replace(params, camera=replace(params.camera, aruco=True))

@@ -1,0 +1,199 @@
+"""`blimp-gs`: the ground station's command line (issue 5).
+  blimp-gs fly --swarm FILE       fly the swarm a TOML file describes (groundstation/config.py)
+  blimp-gs fly --sitl N           fly a local `blimp-sitl run --blimps N` (no file)
+  blimp-gs calibrate ...          focal length from frames of a blimp at a known distance (eq 1)
+  blimp-gs demo                   blimp-sitl run + the ground station with the operator UI
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+import time
+from pathlib import Path
+
+from groundstation.config import ConfigError, Identity, load_swarm, sitl_config
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="blimp-gs", description="Blimp swarm ground station")
+    sub = p.add_subparsers(dest="command", required=True)
+    fly = sub.add_parser("fly", help="fly a swarm")
+    src = fly.add_mutually_exclusive_group(required=True)
+    src.add_argument("--swarm", metavar="FILE", help="swarm file (TOML)")
+    src.add_argument("--sitl", metavar="N", type=int, help="local simulator with N blimps")
+    fly.add_argument("--tinted", action="store_true",
+                     help="with --sitl: the simulator draws whole envelopes in colour")
+    fly.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="stop after S seconds (default: until Ctrl-C)")
+    fly.add_argument("--log-dir", default="logs", metavar="DIR",
+                     help="session logs go to DIR/<date-time>/ (default: logs)")
+    fly.add_argument("--arm", action="store_true", help="arm every blimp at start")
+    fly.add_argument("--mavlink-port-base", type=int, default=14560,
+                     help="with --sitl: blimp k at UDP base+k (as blimp-sitl run)")
+    fly.add_argument("--video-port-base", type=int, default=8600,
+                     help="with --sitl: blimp k's camera at http://127.0.0.1:base+k/stream.mjpg")
+    _ui_args(fly)
+    demo = sub.add_parser("demo", help="a simulated swarm (blimp-sitl run) with the operator UI")
+    demo.add_argument("--blimps", type=int, default=3)
+    demo.add_argument("--duration", type=float, default=None, metavar="S")
+    demo.add_argument("--log-dir", default="logs", metavar="DIR")
+    _ui_args(demo, default_on=True)
+    cal = sub.add_parser("calibrate", help="focal length from a blimp at a known distance")
+    cal.add_argument("--camera", required=True, help="camera: device index, URL or file")
+    cal.add_argument("--distance", type=float, required=True, metavar="D0",
+                     help="distance from the camera to the blimp's centre [m]")
+    cal.add_argument("--swarm", metavar="FILE", help="take the blimp's identity and L0 from "
+                     "this swarm file (with --target)")
+    cal.add_argument("--target", type=int, metavar="SYSID", help="the blimp at d0 (--swarm)")
+    cal.add_argument("--hue", metavar="LO,HI", help="band hue range (OpenCV, 0..179)")
+    cal.add_argument("--aruco", type=int, metavar="ID", help="ArUco id (DICT_4X4_50)")
+    cal.add_argument("--aruco-size", type=float, default=0.1, metavar="M")
+    cal.add_argument("--l0", type=float, default=0.4, metavar="M",
+                     help="L0: the real size behind l_f (band: envelope diameter)")
+    cal.add_argument("--frames", type=int, default=30, help="frames to use")
+    cal.add_argument("--timeout", type=float, default=20.0, metavar="S")
+    return p
+
+
+def _ui_args(p: argparse.ArgumentParser, default_on: bool = False) -> None:
+    if not default_on:
+        p.add_argument("--ui", action="store_true", help="serve the operator UI")
+    p.add_argument("--ui-host", default="127.0.0.1", help="UI address (default 127.0.0.1)")
+    p.add_argument("--ui-port", type=int, default=8080, help="UI port (default 8080)")
+    p.add_argument("--token", default=None, help="UI command token (made up off loopback)")
+    p.add_argument("--truth", metavar="CSV", default=None,
+                   help="simulation: `blimp-sitl run --log CSV` for the UI's top view")
+
+
+def _fly(args) -> int:
+    try:
+        cfg = load_swarm(args.swarm) if args.swarm else sitl_config(
+            args.sitl, tinted=args.tinted, mavlink_port_base=args.mavlink_port_base,
+            video_port_base=args.video_port_base)
+    except (ConfigError, ValueError) as exc:
+        print(f"blimp-gs: {exc}", file=sys.stderr)
+        return 2
+    return _run(cfg, args, ui=args.ui, arm=args.arm)
+
+
+def _run(cfg, args, ui: bool, arm: bool) -> int:
+    from groundstation.app import GroundStation
+
+    folder = Path(args.log_dir) / time.strftime("%Y%m%d-%H%M%S")
+    gs = GroundStation(cfg, log_dir=folder, arm=arm)
+    print(f"blimp-gs: flying {len(cfg.blimps)} blimps from {cfg.source}; leader "
+          f"{cfg.initial_leader}; logs in {folder}", flush=True)
+    for b in cfg.blimps:
+        print(f"  blimp {b.sysid}: mavlink {b.mavlink_url}  camera {b.camera}", flush=True)
+    flight = gs.run(args.duration)
+    if ui:
+        try:
+            from groundstation.ui.server import UiOptions, run_with_ui
+        except ImportError:
+            print("blimp-gs: the operator UI (groundstation.ui) is not built", file=sys.stderr)
+            return 2
+        opts = UiOptions(host=args.ui_host, port=args.ui_port, token=args.token,
+                         truth_csv=args.truth)
+        flight.close()
+        flight = run_with_ui(gs, opts, args.duration, announce=lambda s: print(s, flush=True))
+    try:
+        stats = asyncio.run(flight)
+    except KeyboardInterrupt:
+        stats = gs.stats
+    print(f"blimp-gs: {stats.frames} frames, {stats.messages} messages, "
+          f"{stats.control_steps} control steps, {stats.errors} errors")
+    return 0
+
+
+def _demo(args) -> int:
+    """`make demo`: `blimp-sitl run --blimps N --livery tinted` in a child process and the
+    ground station with the UI on it (tinted: see docs/groundstation.md, "Liveries")."""
+    import subprocess
+
+    Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+    truth = args.truth or str(Path(args.log_dir) / f"truth-{time.strftime('%Y%m%d-%H%M%S')}.csv")
+    sim = subprocess.Popen([sys.executable, "-m", "sitl", "run", "--blimps", str(args.blimps),
+                            "--scenario", "triangle", "--livery", "tinted", "--log", truth])
+    try:
+        time.sleep(2.0)  # it binds its sockets at start; the links retry anyway
+        if sim.poll() is not None:
+            print("blimp-gs demo: blimp-sitl run exited", file=sys.stderr)
+            return 2
+        args.truth = truth
+        return _run(sitl_config(args.blimps, tinted=True), args, ui=True, arm=True)
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+
+
+def _calibrate(args) -> int:
+    from groundstation.app import CameraReader
+    from groundstation.estimate import calibrate
+    from groundstation.vision import BlimpDetector, Target
+
+    hue = None
+    if args.hue:
+        lo, hi = (int(v) for v in args.hue.split(","))
+        hue = (lo, hi)
+    if args.swarm:
+        try:
+            blimp = load_swarm(args.swarm).blimp(args.target)
+        except (ConfigError, KeyError) as exc:
+            print(f"blimp-gs calibrate: {exc if args.target else 'give --target SYSID'}",
+                  file=sys.stderr)
+            return 2
+        identity, args.l0 = blimp.identity, blimp.l0_m
+    elif hue is None and args.aruco is None:
+        print("blimp-gs calibrate: give --hue and/or --aruco, or --swarm and --target",
+              file=sys.stderr)
+        return 2
+    else:
+        identity = Identity(hue_range=hue, aruco_id=args.aruco, aruco_size_m=args.aruco_size)
+    detector = BlimpDetector([Target(1, identity, args.l0)])
+    reader = CameraReader(args.camera)
+    reader.start()
+    seen, last, size = [], 0, None
+    deadline = time.monotonic() + args.timeout
+    try:
+        while len(seen) < args.frames and time.monotonic() < deadline:
+            got = reader.latest()
+            if got is None or got[0] == last:
+                if not reader.is_alive():
+                    break
+                time.sleep(0.01)
+                continue
+            last, _, frame = got
+            size = frame.shape[1], frame.shape[0]
+            seen.append(detector.detect(frame))
+    finally:
+        reader.stop()
+    try:
+        result = calibrate(seen, 1, args.distance, args.l0)
+    except ValueError as exc:
+        print(f"blimp-gs calibrate: {exc}", file=sys.stderr)
+        return 1
+    print(f"l0_f = {result.l0_f_px:.2f} px over {result.frames_used} frames "
+          f"(IQR {result.l0_f_spread_px:.2f} px); f = {result.focal_px:.1f} px (eq 1)")
+    print("[blimp.calibration]")
+    print(f"d0_m = {args.distance}\nl0_f_px = {result.l0_f_px:.2f}")
+    if size:
+        print(f"image_size_px = [{size[0]}, {size[1]}]")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "fly":
+        return _fly(args)
+    if args.command == "demo":
+        return _demo(args)
+    return _calibrate(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

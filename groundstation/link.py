@@ -1,0 +1,249 @@
+"""One MAVLink 2 connection per blimp (DESIGN.md contracts 1 and 6): a small URL factory over
+pymavlink's transports (udpin:, udpout:, tcp:, serial device), our dialect's parser explicitly
+(no MAVLINK_DIALECT), signing when a key is configured, GCS heartbeat, link quality from
+sequence gaps, latency from round trips (TIMESYNC, or a COMMAND_LONG's ACK), reconnection after
+loss. Reads never block; opening a transport (TCP connect, serial open) is off the event loop.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+import mavlink_dialect  # noqa: E402
+
+MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_COMP_ID_MISSIONPLANNER = 190
+MAV_CMD_REQUEST_MESSAGE = 512
+
+
+def open_transport(url: str, gcs_sysid: int = 255) -> Any:
+    """pymavlink's transport for a URL (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT,
+    /dev/ttyUSB0[,BAUD]). Only its byte I/O is used; parsing is ours (the blimp dialect). May
+    block (TCP connect, serial open): call it in a thread."""
+    device, baud = url, 57600
+    if "," in url and not url.startswith(("udp", "tcp")):
+        device, rate = url.rsplit(",", 1)
+        baud = int(rate)
+    return mavutil.mavlink_connection(device, baud=baud, source_system=gcs_sysid,
+                                      source_component=MAV_COMP_ID_MISSIONPLANNER, input=False,
+                                      retries=0, autoreconnect=False)
+
+
+@dataclass
+class LinkStats:
+    connected: bool = False
+    rx_messages: int = 0
+    rx_bytes: int = 0
+    tx_messages: int = 0
+    rx_lost: int = 0              # messages missing by sequence number
+    bad_packets: int = 0          # CRC or signature failures, garbage
+    quality: float = 0.0          # received / (received + lost), smoothed
+    latency_s: float | None = None  # half the TIMESYNC round trip, smoothed
+    last_rx_s: float | None = None
+    reconnects: int = 0
+
+
+class Link:
+    """MAVLink 2 to one blimp. `poll(now)` returns the typed messages received since the last
+    call; `send(msg)` packs (and signs) one. Time is passed in (`now` in seconds, any clock)."""
+
+    def __init__(self, url: str, target_sysid: int, gcs_sysid: int = 255,
+                 signing_key: bytes | None = None, loss_timeout_s: float = 3.0,
+                 retry_s: float = 2.0, dialect=None, on_bytes=None):
+        self.url = url
+        self.datagrams = url.startswith(("udp", "udpin:", "udpout:", "udpbcast:"))
+        self.target_sysid = target_sysid
+        self.gcs_sysid = gcs_sysid
+        self.key = signing_key
+        self.loss_timeout_s = loss_timeout_s
+        self.retry_s = retry_s
+        self.dialect = dialect or mavlink_dialect.load()
+        self.on_bytes = on_bytes          # tlog hook: on_bytes(packet_bytes)
+        self.mav = self._new_mav()
+        self.transport: Any = None
+        self.stats = LinkStats()
+        self._last_seq: dict[tuple[int, int], int] = {}
+        self._last_open_try: float | None = None
+        self._timesync_sent: dict[int, float] = {}
+        self._ping_sent: float | None = None
+        self.opened_at_s: float | None = None
+
+    def _new_mav(self):
+        mav = self.dialect.MAVLink(None, srcSystem=self.gcs_sysid,
+                                   srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        mav.robust_parsing = True
+        if self.key is not None:
+            mav.signing.secret_key = self.key
+            mav.signing.link_id = self.target_sysid & 0xFF
+            # 10 us units since 2015-01-01 (MAVLink signing epoch): rises across restarts
+            mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+            mav.signing.sign_outgoing = True
+            # a keyed blimp signs its telemetry; its unsigned heartbeat is still shown
+            mav.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id == 0
+        return mav
+
+    # -- connection --------------------------------------------------------------------------
+
+    def open(self, now_s: float) -> None:
+        """Open (or reopen) the transport. Blocking for TCP/serial: run it in a thread."""
+        self._last_open_try = now_s
+        self.close()
+        self.transport = open_transport(self.url, self.gcs_sysid)
+        self.opened_at_s = now_s
+        self.stats.connected = True
+
+    def close(self) -> None:
+        if self.transport is not None:
+            try:
+                self.transport.close()
+            except OSError:
+                pass
+        self.transport = None
+
+    def needs_reopen(self, now_s: float) -> bool:
+        """True when the link is lost (nothing heard for loss_timeout_s since opening or the
+        last message) and the retry interval has passed."""
+        if self._last_open_try is not None and now_s - self._last_open_try < self.retry_s:
+            return False
+        if self.transport is None:
+            return True
+        heard = self.stats.last_rx_s if self.stats.last_rx_s is not None else self.opened_at_s
+        return heard is None or now_s - heard > self.loss_timeout_s
+
+    def alive(self, now_s: float) -> bool:
+        return (self.stats.last_rx_s is not None
+                and now_s - self.stats.last_rx_s <= self.loss_timeout_s)
+
+    # -- receive -------------------------------------------------------------------------------
+
+    def feed(self, data: bytes, now_s: float) -> list:
+        """Parse bytes (one datagram, or a piece of a stream); never raises on garbage."""
+        out = []
+        if not data:
+            return out
+        self.stats.rx_bytes += len(data)
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - pymavlink raises assorted errors on garbage
+            self.stats.bad_packets += 1
+            self.mav = self._new_mav_keep_signing()
+            return out
+        if self.datagrams:
+            self._reset_parser()  # a datagram holds whole packets: nothing carries over
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):
+                self.stats.bad_packets += 1
+                continue
+            self._account(msg, now_s)
+            if self.on_bytes is not None:
+                self.on_bytes(bytes(msg.get_msgbuf()))
+            out.append(msg)
+        return out
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def _new_mav_keep_signing(self):
+        mav = self._new_mav()
+        mav.signing.timestamp = max(mav.signing.timestamp, self.mav.signing.timestamp)
+        return mav
+
+    def _account(self, msg, now_s: float) -> None:
+        self.stats.rx_messages += 1
+        self.stats.last_rx_s = now_s
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        seq = msg.get_seq()
+        lost = 0
+        if key in self._last_seq:
+            lost = (seq - self._last_seq[key] - 1) & 0xFF
+            if lost > 128:  # reordered or restarted sender: not loss
+                lost = 0
+        self._last_seq[key] = seq
+        self.stats.rx_lost += lost
+        sample = 1.0 / (1.0 + lost)
+        q = self.stats.quality if self.stats.rx_messages > 1 else sample
+        self.stats.quality = q + 0.05 * (sample - q)
+        kind = msg.get_type()
+        sent = None
+        if kind == "TIMESYNC" and msg.tc1 != 0:
+            sent = self._timesync_sent.pop(msg.ts1, None)
+        elif kind == "COMMAND_ACK" and msg.command == MAV_CMD_REQUEST_MESSAGE:
+            sent, self._ping_sent = self._ping_sent, None
+        if sent is not None:
+            half = (now_s - sent) / 2.0
+            lat = self.stats.latency_s
+            self.stats.latency_s = half if lat is None else lat + 0.2 * (half - lat)
+
+    def poll(self, now_s: float, max_reads: int = 64) -> list:
+        """Everything that arrived, without blocking. A transport error closes it (the caller
+        reopens it after retry_s)."""
+        out = []
+        if self.transport is None:
+            return out
+        for _ in range(max_reads):
+            try:
+                data = self.transport.recv(4096)
+            except (OSError, ValueError, AttributeError):
+                self.stats.connected = False
+                self.close()
+                break
+            if not data:
+                break
+            out.extend(self.feed(bytes(data), now_s))
+        return out
+
+    # -- send ----------------------------------------------------------------------------------
+
+    def send(self, msg) -> bytes | None:
+        """Pack (sign) and write one message; returns the bytes, None when not connected."""
+        try:
+            buf = msg.pack(self.mav)
+        except Exception:  # noqa: BLE001 - a bad field must not take the loop down
+            return None
+        self.mav.seq = (self.mav.seq + 1) % 256  # as MAVLink.send() does after pack()
+        if self.on_bytes is not None:
+            self.on_bytes(bytes(buf))
+        if self.transport is None:
+            return None
+        try:
+            self.transport.write(buf)
+        except (OSError, ValueError, AttributeError):
+            self.stats.connected = False
+            self.close()
+            return None
+        self.stats.tx_messages += 1
+        return buf
+
+    def send_heartbeat(self) -> bytes | None:
+        d = self.dialect
+        return self.send(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                     d.MAV_STATE_ACTIVE, 3))
+
+    def send_ping(self, now_s: float) -> bytes | None:
+        """Latency probe every firmware answers: COMMAND_LONG REQUEST_MESSAGE(HEARTBEAT); its
+        COMMAND_ACK ends the round trip. One outstanding at a time (forgotten after 2 s)."""
+        if self._ping_sent is not None and now_s - self._ping_sent < 2.0:
+            return None
+        self._ping_sent = now_s
+        return self.send(self.dialect.MAVLink_command_long_message(
+            self.target_sysid, MAV_COMP_ID_AUTOPILOT1, MAV_CMD_REQUEST_MESSAGE, 0, 0.0,
+            0, 0, 0, 0, 0, 0))
+
+    def send_timesync(self, now_s: float) -> bytes | None:
+        ts1 = time.monotonic_ns()
+        self._timesync_sent = {k: v for k, v in self._timesync_sent.items()
+                               if now_s - v < 5.0}
+        self._timesync_sent[ts1] = now_s
+        return self.send(self.dialect.MAVLink_timesync_message(0, ts1))

@@ -1,0 +1,477 @@
+"""The operator UI server (issue 6): aiohttp in the ground station's own asyncio loop serves the
+page (static/, no build step) and one websocket per browser: state out as JSON at 10-20 Hz
+(state.py), camera tiles out as binary JPEG frames with per-tile flow control (or MJPEG at
+/video/K.mjpg), operator commands in: leader pick, sticks for the leader (dead-man: zero once
+nothing arrives for 0.5 s), arm/disarm, emergency stop, the switch assistant's accept/ignore.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import json
+import math
+import secrets
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aiohttp import WSMsgType, web
+
+from groundstation.ui import tiles
+from groundstation.ui.state import EventLog, Extras, StateBuilder, Watcher
+from groundstation.ui.truth import TruthTail
+
+STATIC = Path(__file__).parent / "static"
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_RESULT = {0: "accepted", 1: "temporarily rejected", 2: "denied", 3: "unsupported",
+              4: "failed", 5: "in progress", 6: "cancelled"}
+FORCE_DISARM = 21196.0          # MAVLink's "force" magic for param2 of ARM_DISARM
+ESTOP_REPEATS_S = (0.0, 0.05, 0.15, 0.4)   # every disarm is sent again (UDP may drop one)
+FRAME_ACK_TIMEOUT_S = 2.0       # a tile whose ack never came is sent again after this
+FRAMES_IN_FLIGHT = 2            # per tile and browser: sent, not yet drawn
+LATENCY_PROBE_S = 2.0
+
+
+@dataclass
+class UiOptions:
+    host: str = "127.0.0.1"
+    port: int = 8080
+    token: str | None = None         # needed for commands; made up when host is not loopback
+    truth_csv: str | None = None     # simulation: `blimp-sitl run --log FILE` for the top view
+    video: str = "ws"                # "ws": JPEG frames over the websocket; "mjpeg": <img> streams
+    state_hz: float = 15.0
+    video_fps: float = 10.0
+
+
+class Client:
+    def __init__(self, ws: web.WebSocketResponse, controls: bool):
+        self.ws = ws
+        self.controls = controls
+        self.last_event = 0
+        self.busy = False
+        self.sent_seq: dict[int, int] = {}
+        self.inflight: dict[int, list[float]] = {}  # sysid -> when its unacked frames left
+        self.sticks = False
+
+
+class UiServer:
+    def __init__(self, gs: Any, options: UiOptions | None = None):
+        self.gs = gs
+        self.opt = options or UiOptions()
+        if self.opt.video not in ("ws", "mjpeg"):
+            raise ValueError(f"video must be 'ws' or 'mjpeg', not {self.opt.video!r}")
+        if self.opt.token is None and self.opt.host not in LOOPBACK:
+            self.opt.token = secrets.token_urlsafe(12)
+        self.extras = {s: Extras() for s in gs.cfg.order}
+        self.log = EventLog()
+        self.watcher = Watcher(self.log)
+        truth = TruthTail(self.opt.truth_csv) if self.opt.truth_csv else None
+        self.builder = StateBuilder(gs, self.extras, truth)
+        self.clients: set[Client] = set()
+        self.mjpeg_viewers = 0
+        self.mjpeg_parts = 0
+        self.ws_frames_sent = 0
+        self.tiles: dict[int, tuple[int, bytes]] = {}       # sysid -> (camera seq, jpeg)
+        self.state_json = ""
+        self._arm_asked: dict[int, str] = {}
+        self._probe_sent: dict[int, float] = {}
+        self._tasks: list[asyncio.Task] = []
+        self._runner: web.AppRunner | None = None
+        self.url = ""
+        self._tap_messages()
+
+    # -- what the blimps say beyond the pipeline's needs ---------------------------------------
+
+    def _tap_messages(self) -> None:
+        inner = self.gs._on_message
+
+        def tapped(sysid: int, msg: Any, now: float) -> None:
+            inner(sysid, msg, now)
+            try:
+                self.on_message(sysid, msg, now)
+            except (AttributeError, TypeError, ValueError):
+                pass
+
+        self.gs._on_message = tapped
+
+    def on_message(self, sysid: int, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        ex = self.extras.get(sysid)
+        if ex is None or msg.get_srcSystem() != sysid:
+            return
+        if kind == "SYS_STATUS":
+            mv = int(msg.voltage_battery)
+            ex.battery_v = None if mv in (0, 65535) else mv / 1000.0
+            ex.load_pct = msg.load / 10.0
+        elif kind == "HEARTBEAT":
+            ex.heartbeat_s = now
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(
+                "ascii", "replace")
+            text = text.rstrip("\x00")
+            self.log.add(now, "failsafe" if "failsafe" in text else "blimp",
+                         f"blimp {sysid}: {text}", sysid)
+        elif kind == "COMMAND_ACK":
+            if msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+                what = self._arm_asked.get(sysid, "arm/disarm")
+                self.log.add(now, "command", f"blimp {sysid}: {what} "
+                             f"{MAV_RESULT.get(msg.result, msg.result)}", sysid)
+            elif msg.command == MAV_CMD_REQUEST_MESSAGE and sysid in self._probe_sent:
+                half = (now - self._probe_sent.pop(sysid)) / 2.0
+                ex.latency_s = half if ex.latency_s is None else ex.latency_s + 0.3 * (
+                    half - ex.latency_s)
+
+    # -- commands ------------------------------------------------------------------------------
+
+    def _command_long(self, sysid: int, command: int, *params: float) -> None:
+        link = self.gs.links.get(sysid)
+        if link is None:
+            return
+        p = list(params) + [0.0] * (7 - len(params))
+        link.send(link.dialect.MAVLink_command_long_message(sysid, 1, command, 0, *p))
+
+    def arm(self, sysid: int, arm: bool, force: bool = False) -> None:
+        self._arm_asked[sysid] = "arm" if arm else "disarm"
+        self._command_long(sysid, MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0,
+                           FORCE_DISARM if force and not arm else 0.0)
+
+    async def emergency_stop(self) -> None:
+        """Disarm every blimp at once (and again, in case a datagram is lost); zero sticks."""
+        self._zero_sticks()
+        self._no_auto_arm()
+        self.log.add(self.gs.now(), "estop", "EMERGENCY STOP: disarming every blimp")
+        start = time.monotonic()
+        for at in ESTOP_REPEATS_S:
+            await asyncio.sleep(max(0.0, at - (time.monotonic() - start)))
+            for sysid in self.gs.cfg.order:
+                self.arm(sysid, False, force=True)
+
+    def _no_auto_arm(self) -> None:
+        """`blimp-gs fly --arm` re-arms for a while after the start: a disarm ends that."""
+        if hasattr(self.gs, "arm_until_s"):
+            self.gs.arm_until_s = -math.inf
+
+    def _zero_sticks(self) -> None:
+        op = self.gs.operator
+        if hasattr(op, "set_sticks"):
+            op.set_sticks(self.gs.now(), 0.0, 0.0, 0.0)
+
+    def handle_command(self, client: Client, cmd: dict) -> dict | None:
+        """One command from the page; returns a reply for the page, or None."""
+        kind = cmd.get("type")
+        gs, now = self.gs, self.gs.now()
+        if kind == "frame_ack":
+            waiting = client.inflight.get(int(cmd.get("sysid", 0)))
+            if waiting:
+                waiting.pop(0)
+            return None
+        if kind == "ping":
+            return {"type": "pong", "id": cmd.get("id"), "t_s": round(now, 3)}
+        if not client.controls:
+            return {"type": "refused", "what": kind, "text": "commands need the token"}
+        order = gs.cfg.order
+
+        def sysid_of() -> int:
+            s = int(cmd.get("sysid", 0))
+            if s not in order:
+                raise ValueError(f"no blimp {s} in the swarm")
+            return s
+
+        if kind == "sticks":
+            vals = []
+            for key in ("forward", "vertical", "yaw"):
+                v = float(cmd.get(key, 0.0))
+                vals.append(max(-1.0, min(1.0, v)) if math.isfinite(v) else 0.0)
+            if hasattr(gs.operator, "set_sticks"):
+                gs.operator.set_sticks(now, *vals)
+                client.sticks = any(vals)
+            return None
+        if kind == "leader":
+            s = int(cmd.get("sysid", 0))   # an unknown blimp is refused by the swarm (alert)
+            if hasattr(gs.operator, "request_leader"):
+                gs.operator.request_leader(s)
+            else:
+                gs.pipeline.swarm.request_switch(s, now, "operator")
+            return None
+        if kind == "cancel":
+            gs.pipeline.swarm.cancel_switch(now)
+            return None
+        if kind == "accept":
+            if hasattr(gs.operator, "accept_proposal"):
+                gs.operator.accept_proposal()
+            return None
+        if kind == "ignore":
+            gs.pipeline.assistant.ignore(now)
+            self.log.add(now, "assistant", "operator ignored the proposal")
+            return None
+        if kind in ("arm", "disarm"):
+            if kind == "disarm":
+                self._no_auto_arm()
+            self.arm(sysid_of(), kind == "arm")
+            return None
+        if kind in ("arm_all", "disarm_all"):
+            if kind == "disarm_all":
+                self._no_auto_arm()
+            for s in order:
+                self.arm(s, kind == "arm_all")
+            self.log.add(now, "operator", f"operator: {kind.replace('_', ' ')}")
+            return None
+        if kind == "estop":
+            asyncio.get_running_loop().create_task(self.emergency_stop())
+            return None
+        return {"type": "refused", "what": kind, "text": "unknown command"}
+
+    # -- HTTP ------------------------------------------------------------------------------------
+
+    def app(self) -> web.Application:
+        app = web.Application()
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._ws)
+        app.router.add_get("/api/state", self._api_state)
+        app.router.add_get(r"/video/{sysid:\d+}.mjpg", self._mjpeg)
+        app.router.add_get(r"/video/{sysid:\d+}.jpg", self._snapshot)
+        app.router.add_get(r"/static/{name:[a-z0-9_.-]+}", self._static)
+        return app
+
+    async def _index(self, request: web.Request) -> web.StreamResponse:
+        return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
+
+    async def _static(self, request: web.Request) -> web.StreamResponse:
+        path = STATIC / request.match_info["name"]
+        if not path.is_file():
+            raise web.HTTPNotFound()
+        return web.FileResponse(path, headers={"Cache-Control": "no-store"})
+
+    async def _api_state(self, request: web.Request) -> web.Response:
+        state = self.builder.build(self.gs.now())
+        state["events"] = list(self.log.items)
+        state["ui"] = {"clients": len(self.clients), "mjpeg_viewers": self.mjpeg_viewers,
+                       "ws_frames_sent": self.ws_frames_sent, "mjpeg_parts_sent": self.mjpeg_parts,
+                       "video": self.opt.video}
+        return web.json_response(state)
+
+    def _sysid(self, request: web.Request) -> int:
+        s = int(request.match_info["sysid"])
+        if s not in self.gs.cfg.order:
+            raise web.HTTPNotFound(text=f"no blimp {s}")
+        return s
+
+    async def _snapshot(self, request: web.Request) -> web.Response:
+        s = self._sysid(request)
+        await self._encode_tiles([s])
+        got = self.tiles.get(s)
+        body = got[1] if got else tiles.placeholder(f"blimp {s}: no camera frame yet")
+        return web.Response(body=body, content_type="image/jpeg",
+                            headers={"Cache-Control": "no-store"})
+
+    async def _mjpeg(self, request: web.Request) -> web.StreamResponse:
+        s = self._sysid(request)
+        resp = web.StreamResponse(headers={
+            "Content-Type": "multipart/x-mixed-replace; boundary=frame",
+            "Cache-Control": "no-store"})
+        await resp.prepare(request)
+        self.mjpeg_viewers += 1
+        last = -1
+        try:
+            while True:
+                got = self.tiles.get(s)
+                if got is not None and got[0] != last:
+                    last = got[0]
+                    await resp.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
+                                     + str(len(got[1])).encode() + b"\r\n\r\n" + got[1] + b"\r\n")
+                    self.mjpeg_parts += 1
+                await asyncio.sleep(0.5 / self.opt.video_fps)
+        except (ConnectionResetError, asyncio.CancelledError, RuntimeError):
+            pass
+        finally:
+            self.mjpeg_viewers -= 1
+        return resp
+
+    async def _ws(self, request: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=1 << 16)
+        await ws.prepare(request)
+        token = request.query.get("token", "")
+        controls = self.opt.token is None or hmac.compare_digest(token, self.opt.token)
+        client = Client(ws, controls)
+        self.clients.add(client)
+        hello = {"type": "hello", **self.builder.hello(), "controls": controls,
+                 "video": self.opt.video, "state_hz": self.opt.state_hz,
+                 "deadman_s": getattr(self.gs.operator, "deadman_s", 0.5)}
+        await ws.send_str(json.dumps(hello))
+        try:
+            async for msg in ws:
+                if msg.type != WSMsgType.TEXT:
+                    continue
+                try:
+                    cmd = json.loads(msg.data)
+                    reply = self.handle_command(client, cmd) if isinstance(cmd, dict) else None
+                except (ValueError, TypeError) as exc:
+                    reply = {"type": "refused", "what": "?", "text": str(exc)}
+                if reply is not None:
+                    await ws.send_str(json.dumps(reply))
+        finally:
+            self.clients.discard(client)
+            if client.sticks:         # a browser that goes away stops commanding the leader
+                self._zero_sticks()
+        return ws
+
+    # -- the loops -------------------------------------------------------------------------------
+
+    async def _send(self, client: Client, texts: list[str]) -> None:
+        client.busy = True
+        try:
+            for t in texts:
+                await client.ws.send_str(t)
+        except (ConnectionResetError, RuntimeError):
+            pass
+        finally:
+            client.busy = False
+
+    async def _state_loop(self) -> None:
+        period = 1.0 / self.opt.state_hz
+        loop = asyncio.get_running_loop()
+        while True:
+            t0 = loop.time()
+            try:
+                now = self.gs.now()
+                state = self.builder.build(now)
+                self.watcher.look(self.gs, now, state["blimps"])
+                self.state_json = json.dumps(state)
+                for c in list(self.clients):
+                    if c.busy or c.ws.closed:
+                        continue        # a slow browser skips states, it never queues them
+                    texts = [self.state_json]
+                    new = self.log.since(c.last_event)
+                    if new:
+                        c.last_event = new[-1]["id"]
+                        texts.insert(0, json.dumps({"type": "events", "events": new}))
+                    loop.create_task(self._send(c, texts))
+            except Exception as exc:  # noqa: BLE001 - the UI must never stop the flight
+                print(f"ui: state error: {exc!r}", file=sys.stderr)
+            await asyncio.sleep(max(0.0, period - (loop.time() - t0)))
+
+    def _marks(self, sysid: int, now: float) -> list[tiles.Mark]:
+        p = self.gs.pipeline
+        leader = p.swarm.leader
+        out = []
+        for d in p.status[sysid].last_detections:
+            est = p.estimate(sysid, d.sysid, now)
+            bgr = tiles.identity_bgr(self.gs.cfg.blimp(d.sysid).identity.hue_range)
+            out.append(tiles.Mark(d.sysid, tuple(d.bbox_px),
+                                  est.distance_m if est is not None and est.valid else None,
+                                  est.bearing_rad if est is not None and est.valid else None,
+                                  bgr, d.sysid == leader, bool(d.clipped)))
+        return out
+
+    async def _encode_tiles(self, sysids: list[int]) -> list[int]:
+        """Encode the newest frame of each camera that has a new one; returns those encoded."""
+        now = self.gs.now()
+        work = []
+        for s in sysids:
+            cam = self.gs.cameras.get(s)
+            got = cam.latest() if cam is not None and hasattr(cam, "latest") else None
+            if got is None or (s in self.tiles and self.tiles[s][0] == got[0]):
+                continue
+            role = self.gs.pipeline.swarm.role(s).name.lower()
+            work.append((s, got[0], got[2], self._marks(s, now), f"blimp {s} {role} #{got[0]}"))
+        if not work:
+            return []
+
+        def run() -> list[tuple[int, int, bytes]]:
+            return [(s, seq, tiles.encode(frame, marks, cap)) for s, seq, frame, marks, cap
+                    in work]
+
+        for s, seq, data in await asyncio.to_thread(run):
+            self.tiles[s] = (seq, data)
+        return [w[0] for w in work]
+
+    async def _video_loop(self) -> None:
+        period = 1.0 / self.opt.video_fps
+        loop = asyncio.get_running_loop()
+        order = list(self.gs.cfg.order)
+        while True:
+            t0 = loop.time()
+            try:
+                ws_clients = [c for c in self.clients if not c.ws.closed] \
+                    if self.opt.video == "ws" else []
+                if ws_clients or self.mjpeg_viewers:
+                    await self._encode_tiles(order)
+                for c in ws_clients:
+                    for s in order:
+                        got = self.tiles.get(s)
+                        if got is None or c.sent_seq.get(s) == got[0]:
+                            continue
+                        waiting = [t for t in c.inflight.get(s, [])
+                                   if t0 - t < FRAME_ACK_TIMEOUT_S]
+                        if len(waiting) >= FRAMES_IN_FLIGHT:
+                            c.inflight[s] = waiting
+                            continue       # this browser has not drawn the last ones yet
+                        waiting.append(t0)
+                        c.inflight[s], c.sent_seq[s] = waiting, got[0]
+                        with contextlib.suppress(ConnectionResetError, RuntimeError):
+                            await c.ws.send_bytes(bytes([s]) + got[1])
+                            self.ws_frames_sent += 1
+            except Exception as exc:  # noqa: BLE001
+                print(f"ui: video error: {exc!r}", file=sys.stderr)
+            await asyncio.sleep(max(0.0, period - (loop.time() - t0)))
+
+    async def _latency_loop(self) -> None:
+        """Links without a TIMESYNC answer: latency from a COMMAND_LONG -> COMMAND_ACK trip."""
+        while True:
+            await asyncio.sleep(LATENCY_PROBE_S)
+            now = self.gs.now()
+            for s, link in self.gs.links.items():
+                if hasattr(link, "send_ping"):
+                    continue               # the link measures it (the same round trip)
+                if link.stats.latency_s is None and link.alive(now):
+                    self._probe_sent[s] = now
+                    self._command_long(s, MAV_CMD_REQUEST_MESSAGE, 0.0)   # HEARTBEAT
+
+    # -- start / stop ----------------------------------------------------------------------------
+
+    async def start(self) -> str:
+        self._runner = web.AppRunner(self.app(), access_log=None)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.opt.host, self.opt.port)
+        await site.start()
+        port = self.opt.port
+        if port == 0:
+            port = site._server.sockets[0].getsockname()[1]  # noqa: SLF001 - the chosen port
+        self.port = port
+        host = self.opt.host if ":" not in self.opt.host else f"[{self.opt.host}]"
+        self.url = f"http://{host}:{port}/"
+        if self.opt.token:
+            self.url += f"?token={self.opt.token}"
+        self._tasks = [asyncio.create_task(t()) for t in (self._state_loop, self._video_loop,
+                                                           self._latency_loop)]
+        return self.url
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        for c in list(self.clients):
+            with contextlib.suppress(Exception):
+                await c.ws.close()
+        if self._runner is not None:
+            await self._runner.cleanup()
+
+
+async def run_with_ui(gs: Any, options: UiOptions | None = None,
+                      duration_s: float | None = None, announce=print):
+    """Serve the UI while the ground station flies; returns gs.run()'s statistics."""
+    ui = UiServer(gs, options)
+    url = await ui.start()
+    announce(f"blimp-gs: operator UI at {url}")
+    if ui.opt.token:
+        announce(f"blimp-gs: commands need the token {ui.opt.token} (in the URL above)")
+    try:
+        return await gs.run(duration_s)
+    finally:
+        await ui.stop()

@@ -1,0 +1,329 @@
+"""What the page shows, as one JSON-ready dict built from the running ground station: leader,
+pending switch, alerts, roles, tracks, detections, setpoints, telemetry, links and, in simulation,
+the ground truth. Also the top view's estimated formation (placed from the camera tracks, paper
+eqs (2)-(3), and each blimp's own yaw) and the event log (switches, alerts, failsafes, arming),
+found by comparing successive looks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from groundstation.control import SetpointMode
+from groundstation.swarm import Role
+from groundstation.ui.tiles import identity_bgr
+
+FAILSAFE_BITS = ((1, "setpoint timeout"), (2, "link lost"), (4, "low battery"),
+                 (8, "loop overrun"), (16, "estimator"))
+CAMERA_STALE_S = 1.0
+
+
+def failsafe_names(bits: int) -> list[str]:
+    return [name for bit, name in FAILSAFE_BITS if bits & bit]
+
+
+def _r(v: float | None, nd: int = 3) -> float | None:
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)
+
+
+def hex_colour(bgr: tuple[int, int, int]) -> str:
+    b, g, r = bgr
+    return f"#{r:02x}{g:02x}{b:02x}"
+
+
+@dataclass
+class Extras:
+    """What the UI keeps of a blimp's messages beyond what the pipeline uses."""
+    battery_v: float | None = None
+    load_pct: float | None = None
+    heartbeat_s: float | None = None
+    latency_s: float | None = None       # half the COMMAND_LONG -> COMMAND_ACK round trip
+
+
+# -- the estimated formation of the top view ---------------------------------------------------
+
+def place_formation(order: tuple[int, ...], leader: int,
+                    tracks: dict[tuple[int, int], tuple[float, float]],
+                    yaw: dict[int, float], camera_ahead_m: dict[int, float],
+                    follows: dict[int, int]) -> dict[int, dict]:
+    """Positions (north, east) relative to the leader as the ground station estimates them:
+    blimp u, seeing placed blimp p at distance d and bearing b (positive right) from its camera,
+    sits at P_p - c_u dir(yaw_u) - d dir(yaw_u + b); a placed blimp seeing u places it the other
+    way. Headings are each blimp's own yaw estimate (gyro-integrated, no magnetometer)."""
+
+    def ahead(sysid: int, angle: float, dist: float) -> tuple[float, float]:
+        return dist * math.cos(angle), dist * math.sin(angle)
+
+    placed: dict[int, dict] = {leader: {"n": 0.0, "e": 0.0, "yaw": yaw.get(leader, 0.0),
+                                        "via": "leader"}} if leader in order else {}
+    changed = True
+    while changed:
+        changed = False
+        for u in order:
+            if u in placed:
+                continue
+            # u's own track first: of whom it follows, then of any placed blimp
+            cands = sorted(placed, key=lambda p: (p != follows.get(u), order.index(p)))
+            for p in cands:
+                if (u, p) in tracks:
+                    d, b = tracks[(u, p)]
+                    yu = yaw.get(u, 0.0)
+                    cn, ce = ahead(u, yu, camera_ahead_m.get(u, 0.0))
+                    dn, de = ahead(u, yu + b, d)
+                    placed[u] = {"n": placed[p]["n"] - cn - dn, "e": placed[p]["e"] - ce - de,
+                                 "yaw": yu, "via": f"{u} sees {p}"}
+                    break
+            else:
+                for p in cands:
+                    if (p, u) in tracks:
+                        d, b = tracks[(p, u)]
+                        yp = yaw.get(p, 0.0)
+                        cn, ce = ahead(p, yp, camera_ahead_m.get(p, 0.0))
+                        dn, de = ahead(p, yp + b, d)
+                        placed[u] = {"n": placed[p]["n"] + cn + dn,
+                                     "e": placed[p]["e"] + ce + de,
+                                     "yaw": yaw.get(u, 0.0), "via": f"{p} sees {u}"}
+                        break
+            if u in placed:
+                changed = True
+    return {s: {k: (_r(v) if isinstance(v, float) else v) for k, v in p.items()}
+            for s, p in placed.items()}
+
+
+# -- the event log -------------------------------------------------------------------------------
+
+@dataclass
+class EventLog:
+    """Numbered events; the page asks for those after the last number it has."""
+    limit: int = 500
+    items: deque = field(default_factory=deque)
+    next_id: int = 1
+
+    def add(self, t_s: float, kind: str, text: str, sysid: int = 0) -> dict:
+        ev = {"id": self.next_id, "t_s": round(t_s, 2), "kind": kind, "sysid": sysid,
+              "text": text}
+        self.next_id += 1
+        self.items.append(ev)
+        while len(self.items) > self.limit:
+            self.items.popleft()
+        return ev
+
+    def since(self, last_id: int) -> list[dict]:
+        return [e for e in self.items if e["id"] > last_id]
+
+
+class Watcher:
+    """Turns differences between successive looks at the ground station into events."""
+
+    def __init__(self, log: EventLog):
+        self.log = log
+        self.swarm_lines = 0
+        self.alerts: dict[tuple[str, int], str] = {}
+        self.failsafe: dict[int, int] = {}
+        self.armed: dict[int, bool] = {}
+        self.link_alive: dict[int, bool] = {}
+        self.camera_live: dict[int, bool] = {}
+        self.proposal: str | None = None
+
+    def look(self, gs: Any, now: float, blimps: list[dict]) -> None:
+        swarm = gs.pipeline.swarm
+        lines = swarm.s.log
+        if len(lines) < self.swarm_lines:
+            self.swarm_lines = 0
+        for line in lines[self.swarm_lines:]:
+            t_text, _, text = line.partition(" ")
+            try:
+                t = float(t_text)
+            except ValueError:
+                t, text = now, line
+            kind = "switch" if ("leader" in text or "switch" in text) else "role"
+            self.log.add(t, kind, text)
+        self.swarm_lines = len(lines)
+        current = {(a.kind.value, a.sysid): a.text for a in alerts_of(gs.pipeline, now)}
+        for key, text in current.items():
+            if key not in self.alerts:
+                self.log.add(now, "alert", text, key[1])
+        for key, text in self.alerts.items():
+            if key not in current:
+                self.log.add(now, "alert-cleared", f"cleared: {text}", key[1])
+        self.alerts = current
+        proposal = gs.pipeline.assistant.proposal
+        text = proposal.text if proposal is not None else None
+        if text and text != self.proposal:
+            self.log.add(now, "assistant", text)
+        self.proposal = text
+        own_alerts = hasattr(gs.pipeline, "alerts")   # it raises lost camera / link itself
+        for b in blimps:
+            s = b["sysid"]
+            tel = b["telemetry"]
+            if tel is not None:
+                bits = tel["failsafe_bits"]
+                if bits != self.failsafe.get(s, 0):
+                    names = ", ".join(failsafe_names(bits)) or "none"
+                    self.log.add(now, "failsafe", f"blimp {s} failsafe: {names}", s)
+                self.failsafe[s] = bits
+                if tel["armed"] != self.armed.get(s, False):
+                    word = "armed" if tel["armed"] else "disarmed"
+                    self.log.add(now, "arming", f"blimp {s} {word}", s)
+                self.armed[s] = tel["armed"]
+            alive = b["link"]["alive"]
+            if s in self.link_alive and alive != self.link_alive[s] and not own_alerts:
+                self.log.add(now, "link", f"blimp {s} link {'back' if alive else 'lost'}", s)
+            self.link_alive[s] = alive
+            live = b["camera"]["live"]
+            if s in self.camera_live and live != self.camera_live[s] and not own_alerts:
+                self.log.add(now, "camera", f"blimp {s} camera {'back' if live else 'lost'}", s)
+            self.camera_live[s] = live
+
+
+# -- the state ---------------------------------------------------------------------------------
+
+class StateBuilder:
+    """`build(now)`: the page's state of the ground station gs at time now (gs.now())."""
+
+    def __init__(self, gs: Any, extras: dict[int, Extras], truth: Any = None):
+        self.gs = gs
+        self.extras = extras
+        self.truth = truth
+        cfg = gs.cfg
+        self.colours = {b.sysid: hex_colour(identity_bgr(b.identity.hue_range))
+                        for b in cfg.blimps}
+        self.camera_ahead_m = {b.sysid: b.envelope_length_m / 2.0 for b in cfg.blimps}
+        self._fps: dict[int, tuple[int, float, float]] = {}   # frames, t, fps
+
+    def hello(self) -> dict:
+        return {"order": list(self.gs.cfg.order), "colours": self.colours,
+                "source": self.gs.cfg.source, "truth": self.truth is not None}
+
+    def _camera(self, sysid: int, now: float) -> dict:
+        st = self.gs.pipeline.status[sysid]
+        frames, t0, fps = self._fps.get(sysid, (st.frames, now, 0.0))
+        if now - t0 >= 1.0:
+            fps = (st.frames - frames) / (now - t0)
+            frames, t0 = st.frames, now
+        self._fps[sysid] = (frames, t0, fps)
+        age = None if st.last_frame_s is None else now - st.last_frame_s
+        cam = self.gs.cameras.get(sysid) if hasattr(self.gs, "cameras") else None
+        return {"frames": st.frames, "fps": round(fps, 1), "age_s": _r(age, 2),
+                "live": age is not None and age < CAMERA_STALE_S,
+                "opened": bool(getattr(cam, "opened", True))}
+
+    def _blimp(self, sysid: int, now: float, tracks: dict) -> dict:
+        gs, p = self.gs, self.gs.pipeline
+        st = p.status[sysid]
+        swarm = p.swarm
+        role = swarm.role(sysid)
+        tel = st.telemetry
+        telemetry = None
+        if tel is not None:
+            telemetry = {
+                "age_s": _r(now - tel.t_s, 2), "height_m": _r(tel.height_m),
+                "climb_rate_m_s": _r(tel.climb_rate_m_s), "roll_rad": _r(tel.roll_rad),
+                "pitch_rad": _r(tel.pitch_rad), "yaw_rad": _r(tel.yaw_rad),
+                "yaw_rate_rad_s": _r(tel.yaw_rate_rad_s), "armed": bool(tel.armed),
+                "mode": _mode_name(tel.mode), "failsafe_bits": int(tel.failsafe),
+                "failsafe": failsafe_names(int(tel.failsafe)),
+                "rotor": [_r(v) for v in tel.rotor]}
+        link = gs.links.get(sysid)
+        ex = self.extras.get(sysid, Extras())
+        if link is not None:
+            stats = link.stats
+            latency = stats.latency_s if stats.latency_s is not None else ex.latency_s
+            link_d = {"connected": bool(stats.connected), "alive": bool(link.alive(now)),
+                      "quality": _r(stats.quality), "latency_ms": _r(
+                          None if latency is None else latency * 1000.0, 1),
+                      "rx": stats.rx_messages, "lost": stats.rx_lost,
+                      "age_s": _r(None if stats.last_rx_s is None else now - stats.last_rx_s, 2),
+                      "url": link.url}
+        else:
+            link_d = {"connected": False, "alive": False, "quality": None, "latency_ms": None,
+                      "rx": 0, "lost": 0, "age_s": None, "url": ""}
+        dets = []
+        for d in st.last_detections:
+            est = tracks.get((sysid, d.sysid))
+            dets.append({"sysid": d.sysid, "bbox": [int(v) for v in d.bbox_px],
+                         "clipped": bool(d.clipped), "method": d.method,
+                         "distance_m": _r(est.distance_m) if est else None,
+                         "bearing_rad": _r(est.bearing_rad) if est else None})
+        target = swarm.follows(sysid)
+        est = tracks.get((sysid, target)) if target else None
+        sp = st.setpoint
+        since = swarm.s.search_since_s.get(sysid) if role is Role.SEARCHING else None
+        return {
+            "sysid": sysid, "colour": self.colours[sysid], "role": role.name.lower(),
+            "follows": target, "leader": role is Role.LEADER,
+            "pending": swarm.pending == sysid,
+            "search_s": None if since is None else _r(max(0.0, now - since), 1),
+            "track": None if est is None else {
+                "distance_m": _r(est.distance_m), "bearing_rad": _r(est.bearing_rad),
+                "valid": bool(est.valid), "seen": bool(est.seen), "age_s": _r(est.age_s, 2)},
+            "telemetry": telemetry, "battery_v": _r(ex.battery_v, 2), "link": link_d,
+            "camera": self._camera(sysid, now), "detections": dets,
+            "setpoint": None if sp is None else {
+                "mode": _mode_name(int(sp.mode)), "force_x_n": _r(sp.force_x_n, 4),
+                "force_z_n": _r(sp.force_z_n, 4), "torque_z_nm": _r(sp.torque_z_nm, 4),
+                "pitch_rad": _r(sp.pitch_rad), "height_m": _r(sp.height_m)},
+        }
+
+    def tracks(self, now: float) -> dict:
+        p = self.gs.pipeline
+        out = {}
+        for o in self.gs.cfg.order:
+            for t in self.gs.cfg.order:
+                if o != t:
+                    est = p.estimate(o, t, now)
+                    if est is not None and est.valid:
+                        out[(o, t)] = est
+        return out
+
+    def build(self, now: float) -> dict:
+        gs, p = self.gs, self.gs.pipeline
+        swarm = p.swarm
+        order = gs.cfg.order
+        tracks = self.tracks(now)
+        blimps = [self._blimp(s, now, tracks) for s in order]
+        yaw = {b["sysid"]: (b["telemetry"]["yaw_rad"] or 0.0) if b["telemetry"] else 0.0
+               for b in blimps}
+        estimated = place_formation(
+            order, swarm.leader,
+            {k: (e.distance_m, e.bearing_rad) for k, e in tracks.items()
+             if math.isfinite(e.distance_m) and math.isfinite(e.bearing_rad)},
+            yaw, self.camera_ahead_m, {s: swarm.follows(s) for s in order})
+        truth = None
+        if self.truth is not None:
+            poses = self.truth.poll()
+            truth = {str(s): {"n": _r(q.north_m), "e": _r(q.east_m), "h": _r(q.height_m),
+                              "yaw": _r(q.yaw_rad), "t_s": _r(q.time_us * 1e-6, 2)}
+                     for s, q in poses.items()}
+        proposal = p.assistant.proposal
+        cmd = p.last_command
+        return {
+            "type": "state", "t_s": round(now, 3), "leader": swarm.leader,
+            "pending": swarm.pending, "order": list(order),
+            "alerts": [{"kind": a.kind.value, "sysid": a.sysid, "text": a.text,
+                        "since_s": _r(a.since_s, 2)} for a in alerts_of(p, now)],
+            "proposal": None if proposal is None else {
+                "new_leader": proposal.new_leader, "side": proposal.side.value,
+                "text": proposal.text},
+            "command": {"forward": _r(cmd.forward), "vertical": _r(cmd.vertical),
+                        "yaw": _r(cmd.yaw)},
+            "blimps": blimps, "estimated": {str(k): v for k, v in estimated.items()},
+            "truth": truth,
+        }
+
+
+def alerts_of(pipeline: Any, now: float) -> list:
+    """The pipeline's alerts (the swarm's plus lost cameras and links) where it has them."""
+    if hasattr(pipeline, "alerts"):
+        return list(pipeline.alerts(now))
+    return pipeline.swarm.alerts()
+
+
+def _mode_name(mode: int) -> str:
+    try:
+        return SetpointMode(mode).name
+    except ValueError:
+        return str(mode)

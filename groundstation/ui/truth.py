@@ -1,0 +1,76 @@
+"""Ground truth for the UI's top view, in simulation only: follows the CSV that
+`blimp-sitl run --log FILE` writes (sitl/log.py: `pose,time_us,sysid,x,y,z,roll,pitch,yaw,...`,
+world NED, origin at a floor corner) and keeps the newest pose of each blimp. Display only: the
+control path never reads it (DESIGN.md). Reads are non-blocking and tolerate a file that does
+not exist yet, grows, or is restarted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+MAX_READ_BYTES = 1 << 20      # per poll; the newest poses are what matters
+
+
+@dataclass(frozen=True)
+class TruthPose:
+    time_us: int
+    north_m: float
+    east_m: float
+    height_m: float            # above the floor (-z)
+    yaw_rad: float
+    rotor: tuple[float, ...]   # rotor states (lagged thrust), [-1, 1]
+
+
+def parse_pose(line: str) -> tuple[int, TruthPose] | None:
+    """One `pose,...` row -> (sysid, pose); None for any other or a malformed row."""
+    parts = line.strip().split(",")
+    if len(parts) < 19 or parts[0] != "pose":
+        return None
+    try:
+        t_us, sysid = int(parts[1]), int(parts[2])
+        x, y, z, yaw = float(parts[3]), float(parts[4]), float(parts[5]), float(parts[8])
+        rotor = tuple(float(v) for v in parts[15:19])
+    except ValueError:
+        return None
+    return sysid, TruthPose(t_us, x, y, -z, yaw, rotor)
+
+
+class TruthTail:
+    """`poll()` reads what was appended since the last call; `poses` holds the newest."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.poses: dict[int, TruthPose] = {}
+        self._offset = 0
+        self._partial = ""
+
+    def poll(self) -> dict[int, TruthPose]:
+        try:
+            size = self.path.stat().st_size
+        except OSError:
+            return self.poses
+        if size < self._offset:            # a new simulator run rewrote the file
+            self._offset, self._partial, self.poses = 0, "", {}
+        if size - self._offset > MAX_READ_BYTES:
+            self._offset, self._partial = size - MAX_READ_BYTES, ""
+            skip_first = True
+        else:
+            skip_first = False
+        try:
+            with open(self.path, encoding="ascii", errors="replace") as f:
+                f.seek(self._offset)
+                chunk = f.read(size - self._offset)
+        except OSError:
+            return self.poses
+        self._offset = size
+        lines = (self._partial + chunk).split("\n")
+        self._partial = lines.pop()            # an unfinished last line waits for the rest
+        if skip_first and lines:
+            lines.pop(0)
+        for line in lines:
+            got = parse_pose(line)
+            if got is not None:
+                self.poses[got[0]] = got[1]
+        return self.poses

@@ -1,0 +1,239 @@
+"""The ground station as a whole (issue 5): the Pipeline (the same classes lockstep SITL uses)
+turns frames into follower setpoints and operator sticks into the leader's; the asyncio
+GroundStation never stops on a bad frame, a dead camera or garbage MAVLink; each session's
+.tlog is read by pymavlink's mavlogdump.py and frames.jsonl holds the frame times and detections;
+`blimp-gs fly` and `blimp-gs calibrate` run from the command line."""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import json
+import math
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from groundstation.app import CameraReader, GroundStation, Pipeline
+from groundstation.cli import main
+from groundstation.config import Formation, sitl_config
+from groundstation.control import SetpointMode
+from groundstation.pilot import ManualInput, OperatorCommand, OperatorOutput
+from groundstation.swarm import AlertKind, Role
+from tests.groundstation.frames import blank, draw_blimp, hue_bgr, jpeg
+
+VENV_BIN = Path(sys.executable).parent
+
+
+def leader_frame(cfg, distance=1.6, bearing=0.1, yaw=math.pi / 2, seed=0):
+    """A frame showing blimp 1 (the leader) at (distance, bearing)."""
+    img = blank(noise_sigma=3.0, seed=seed)
+    lo, hi = cfg.blimp(1).identity.hue_range
+    hue = ((lo + ((hi - lo) % 180) // 2) % 180)
+    draw_blimp(img, distance * math.sin(bearing), 0.0, distance * math.cos(bearing), yaw,
+               hue_bgr(hue))
+    return img
+
+
+def test_pipeline_followers_follow_what_their_cameras_see():
+    cfg = sitl_config(3, formation=Formation(slot_bearing_rad=0.0))  # the paper: psi_set = 0
+    pipe = Pipeline(cfg)
+    sticks = OperatorOutput(OperatorCommand(forward=0.5, vertical=0.0, yaw=-0.2))
+    setpoints = {}
+    for k in range(30):
+        t = k / 30
+        pipe.on_frame(2, t, leader_frame(cfg, 1.9, 0.2, seed=k))   # 2 sees 1, far, right
+        pipe.on_frame(3, t, blank(seed=k))                         # 3 sees nothing
+        setpoints = pipe.step(t, sticks)
+    assert pipe.swarm.role(2) is Role.FOLLOWER and pipe.swarm.role(3) is Role.SEARCHING
+    lead, f2, f3 = setpoints[1], setpoints[2], setpoints[3]
+    assert lead.mode is SetpointMode.OPERATOR
+    assert lead.force_x_n == pytest.approx(0.5 * pipe.scale.force_x_max_n)
+    assert lead.torque_z_nm == pytest.approx(-0.2 * pipe.scale.torque_z_max_nm)
+    # blimp 2: too far (1.9 > 1.5) and to the right: forward and nose right
+    assert f2.mode is SetpointMode.FOLLOWER and f2.force_x_n > 0 and f2.torque_z_nm > 0
+    assert pipe.estimate(2, 1, 1.0).distance_m == pytest.approx(1.9, rel=0.05)
+    # blimp 3: searching, rotating in place
+    assert f3.force_x_n == 0.0 and f3.torque_z_nm != 0.0
+
+
+SLOT_CASES = [
+    # (what, slot [rad], who follows blimp 1, expected psi_setpoint per follower)
+    ("two_followers_side_by_side", 0.25, (2, 3), {2: 0.25, 3: -0.25}),
+    ("one_follower_keeps_the_paper", 0.25, (2,), {2: 0.0}),
+    ("slots_off", 0.0, (2, 3), {2: 0.0, 3: 0.0}),
+]
+
+
+@pytest.mark.parametrize("what,slot,followers,expected", SLOT_CASES,
+                         ids=[c[0] for c in SLOT_CASES])
+def test_followers_get_bearing_slots(what, slot, followers, expected):
+    cfg = sitl_config(3, formation=Formation(slot_bearing_rad=slot))
+    pipe = Pipeline(cfg)
+    for s in (2, 3):
+        pipe.swarm.s.follows[s] = 1 if s in followers else 2
+    assert {s: pipe.slot_bearing(s, 1) for s in followers} == pytest.approx(expected)
+
+
+def test_pipeline_switch_with_mutual_visibility():
+    cfg = sitl_config(3)
+    pipe = Pipeline(cfg)
+    t = 0.0
+    for k in range(10):
+        t = k / 30
+        img_of_2 = blank(seed=k)
+        lo, hi = cfg.blimp(2).identity.hue_range
+        draw_blimp(img_of_2, 0.2, 0.0, 1.5, math.pi / 2, hue_bgr((lo + hi) // 2))
+        pipe.on_frame(1, t, img_of_2)                      # the leader sees blimp 2
+        pipe.on_frame(2, t, leader_frame(cfg, seed=k))     # blimp 2 sees the leader
+        pipe.on_frame(3, t, leader_frame(cfg, seed=k))     # blimp 3 sees only the leader
+        pipe.step(t, OperatorOutput(OperatorCommand(), leader_request=2 if k == 5 else 0))
+    assert pipe.swarm.leader == 2
+    assert (pipe.swarm.role(1), pipe.swarm.follows(1)) == (Role.FOLLOWER, 2)
+    assert (pipe.swarm.role(3), pipe.swarm.follows(3)) == (Role.SEARCHING, 2)
+
+
+BAD_INPUTS = [
+    # (what, frame)
+    ("none", None),
+    ("wrong_shape", np.zeros((10,), np.uint8)),
+    ("float_image", np.random.default_rng(0).random((240, 320, 3))),
+    ("garbage_bytes_object", b"\xff\xd8 not a frame"),
+]
+
+
+@pytest.mark.parametrize("what,frame", BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
+def test_a_bad_frame_never_raises(what, frame):
+    cfg = sitl_config(2)
+    gs = GroundStation(cfg, links={}, cameras={})
+    gs.process_frame(1, 1, frame, 0.0)
+    gs.control_once(0.1)
+    assert gs.stats.control_steps == 1
+
+
+class Endpoint:
+    """A UDP 'blimp' that sends garbage and telemetry to whoever writes to it."""
+
+    def __init__(self, dialect, sysid):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.d, self.sysid = dialect, sysid
+        self.mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.rx = dialect.MAVLink(None)
+        self.kinds: list[str] = []
+        self.peer = None
+
+    def pump(self):
+        while True:
+            try:
+                data, self.peer = self.sock.recvfrom(65536)
+            except BlockingIOError:
+                break
+            self.kinds += [m.get_type() for m in self.rx.parse_buffer(data) or []]
+        if self.peer is not None:
+            self.sock.sendto(bytes(np.random.default_rng(len(self.kinds)).integers(
+                0, 256, 200, np.uint8)), self.peer)
+            msg = self.d.MAVLink_blimp_state_message(
+                1, 0, 0, 0, 0, 0, 0.0, 1.1, 0, 0, [0, 0, 0, 0], 0, 0, 0, 0, 2, 1, 3, 100)
+            self.sock.sendto(msg.pack(self.mav), self.peer)
+            self.mav.seq = (self.mav.seq + 1) % 256
+
+
+def test_dead_cameras_and_garbage_mavlink_never_stop_the_loop(dialect, tmp_path):
+    cfg = sitl_config(2)
+    ends = {k: Endpoint(dialect, k) for k in (1, 2)}
+    cfg = cfg.__class__(**{**cfg.__dict__, "blimps": tuple(
+        b.__class__(**{**b.__dict__, "mavlink_url": f"udpout:127.0.0.1:{ends[b.sysid].port}",
+                       "camera": "http://127.0.0.1:9/dead.mjpg"}) for b in cfg.blimps)})
+    gs = GroundStation(cfg, operator=ManualInput(), log_dir=tmp_path)
+
+    async def fly():
+        task = asyncio.create_task(gs.run(2.0))
+        while not task.done():
+            for e in ends.values():
+                e.pump()
+            await asyncio.sleep(0.01)
+        return await task
+
+    stats = asyncio.run(fly())
+    assert stats.control_steps >= 20 and stats.errors == 0
+    for e in ends.values():
+        assert {"HEARTBEAT", "BLIMP_SETPOINT", "BLIMP_SWARM_ROLE"} <= set(e.kinds)
+        e.sock.close()
+    # telemetry got through the garbage
+    assert gs.pipeline.status[2].telemetry is not None
+    assert gs.links[2].stats.bad_packets > 0
+    # no camera: the follower searches (rotates), it does not crash or wait; the UI is told
+    assert gs.pipeline.swarm.role(2) is Role.SEARCHING
+    kinds = {(a.kind, a.sysid) for a in gs.pipeline.alerts(gs.now())}
+    assert {(AlertKind.CAMERA_LOST, 1), (AlertKind.CAMERA_LOST, 2)} <= kinds
+    assert not any(k is AlertKind.LINK_LOST for k, _ in kinds)  # telemetry does arrive
+    # the session's tlog is a standard one
+    dump = subprocess.run([sys.executable, str(VENV_BIN / "mavlogdump.py"), "--types",
+                           "HEARTBEAT", str(tmp_path / "session.tlog")],
+                          capture_output=True, text=True, timeout=60)
+    assert dump.returncode == 0, dump.stderr
+    assert dump.stdout.count("HEARTBEAT") >= 2
+
+
+def test_camera_from_a_file_and_frames_log(tmp_path):
+    cfg = sitl_config(2)
+    video = tmp_path / "cam.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (320, 240))
+    for k in range(20):
+        writer.write(leader_frame(cfg, seed=k))
+    writer.release()
+    cams = {1: CameraReader(str(tmp_path / "missing.avi")), 2: CameraReader(str(video))}
+    gs = GroundStation(cfg, links={}, cameras=cams, log_dir=tmp_path / "log")
+    asyncio.run(gs.run(1.5))
+    lines = [json.loads(x) for x in (tmp_path / "log" / "frames.jsonl").read_text().splitlines()]
+    seen = [d for line in lines if line["observer"] == 2 for d in line["detections"]]
+    assert seen and all(d["sysid"] == 1 for d in seen)
+    assert all(line["t_s"] >= line["captured_s"] - 1e-6 for line in lines)
+
+
+def test_cli_calibrate_on_a_recorded_video(tmp_path, capsys):
+    cfg = sitl_config(2)
+    video = tmp_path / "calib.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (320, 240))
+    for k in range(10):
+        writer.write(cv2.imdecode(np.frombuffer(jpeg(leader_frame(cfg, 1.5, 0.0, seed=k)),
+                                                np.uint8), cv2.IMREAD_COLOR))
+    writer.release()
+    lo, hi = cfg.blimp(1).identity.hue_range
+    rc = main(["calibrate", "--camera", str(video), "--distance", "1.5", "--hue", f"{lo},{hi}",
+               "--frames", "8", "--timeout", "10"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    focal = float(out.split("; f = ")[1].split()[0])
+    assert focal == pytest.approx(cfg.blimp(1).calibration.focal_px, rel=0.03)
+
+
+def test_cli_fly_sitl_with_nothing_listening(tmp_path, capsys):
+    rc = main(["fly", "--sitl", "2", "--duration", "1.0", "--log-dir", str(tmp_path)])
+    assert rc == 0
+    assert "control steps" in capsys.readouterr().out
+    assert list(tmp_path.glob("*/session.tlog"))
+
+
+def test_cli_bad_swarm_file_names_the_line(tmp_path, capsys):
+    bad = tmp_path / "swarm.toml"
+    bad.write_text("[[blimp]]\nsysid = 300\n")
+    assert main(["fly", "--swarm", str(bad)]) == 2
+    assert f"{bad}:2: blimp[0].sysid" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(importlib.util.find_spec("groundstation.ui") is None,
+                    reason="groundstation.ui (the operator UI issue) is missing")
+def test_cli_fly_with_the_ui(tmp_path, capsys):
+    rc = main(["fly", "--sitl", "1", "--duration", "2.0", "--ui", "--ui-port", "0",
+               "--log-dir", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "operator UI at http://127.0.0.1:" in out

@@ -1,0 +1,160 @@
+"""End to end in SITL (issue 5, "Tests"): the simulator's World with the real firmware in the
+loop, stepped in lockstep with the ground station's own Pipeline and Link classes. The scripted
+pilot flies the leader straight and through gentle turns for 60 s; two followers fly by camera
+alone. Bar: every follower keeps its leader in sight the whole time (once it has found it: they
+start outside its field of view and search), and the distance error RMS is under 0.25 m."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import pytest
+
+from groundstation.config import sitl_config
+from groundstation.swarm import Role
+
+
+def _missing() -> str:
+    if importlib.util.find_spec("sitl.world") is None:
+        return "sitl.world (the simulator's World API) is missing"
+    from sitl.firmware import FirmwareMissing, build, missing_entry_points
+
+    try:
+        build()
+    except FirmwareMissing as exc:
+        return f"the SITL firmware library does not build: {str(exc)[:200]}"
+    missing = missing_entry_points()
+    return f"the SITL firmware lacks {missing}" if missing else ""
+
+
+MISSING = _missing()
+
+# A racetrack in the 12 m x 8 m room: straight legs joined by gentle, rounded turns.
+COURSE = [(9.0, 4.0), (10.0, 5.0), (9.0, 6.5), (4.0, 6.5), (3.0, 5.0), (4.0, 3.5), (9.0, 3.5)]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
+def test_two_followers_keep_the_leader_for_60_s():
+    from groundstation.lockstep import LockstepSession, distance_error_rms
+    from groundstation.pilot import PilotParams, ScriptedPilot
+    from sitl.world import World
+
+    cfg = sitl_config(3, tinted=True)
+    pilot = ScriptedPilot(COURSE * 3, params=PilotParams(cruise=0.35))
+    with World(3, seed=1, scenario="triangle", livery="tinted") as world:
+        session = LockstepSession(world, cfg, pilot)
+        samples = session.run(60.0)
+        collisions = list(world.collisions)
+    leg = [s.positions[1] for s in samples]
+    travelled = sum(math.dist(a[:2], b[:2]) for a, b in zip(leg, leg[1:], strict=False))
+    assert travelled > 8.0  # the leader really flew
+    # both start outside the leader's view and search; each finds it within 10 s
+    found = next(s.t_s for s in samples if all(s.roles[k] == Role.FOLLOWER for k in (2, 3)))
+    assert found < 10.0
+    after = [s for s in samples if s.t_s >= found]
+    # from then on every follower keeps its leader: role, and a valid camera track, always
+    lost = [(s.t_s, k) for s in after for k in (2, 3)
+            if s.roles[k] != Role.FOLLOWER or not s.valid[k] or s.follows[k] != 1]
+    assert lost == []
+    rms = distance_error_rms(after, cfg.formation.d_setpoint_m, after_s=found + 5.0)
+    assert rms < 0.25, rms
+    # and nobody ran into anybody
+    assert [c for c in collisions if c.other.startswith("blimp")] == []
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
+def test_leader_switch_at_a_sharp_turn_in_closed_loop():
+    """The paper's switch, flown: at waypoint j the next one is 90 deg to the right, so the
+    pilot asks for blimp i+2 (3); the leader cannot see blimp 3 (it is behind): the error
+    stands while the pilot yaws the leader; then the switch; blimp 1 follows 3 at once, blimp 2
+    searches for 3 and follows it."""
+    from groundstation.lockstep import LockstepSession
+    from groundstation.pilot import PilotParams, ScriptedPilot
+    from groundstation.swarm import AlertKind
+    from sitl.world import World
+
+    cfg = sitl_config(3, tinted=True)
+    pilot = ScriptedPilot([(9.5, 4.0), (9.5, 6.5), (5.0, 6.5)], switch_at=(0,),
+                          params=PilotParams(cruise=0.35))
+    with World(3, seed=1, scenario="triangle", livery="tinted") as world:
+        session = LockstepSession(world, cfg, pilot)
+        errors = []
+        for _ in range(40):
+            session.run(0.5)
+            errors += [a.text for a in session.pipeline.swarm.alerts()
+                       if a.kind is AlertKind.LEADER_SELECTION]
+        samples = session.samples
+    assert [(r[1], r[2].value) for r in pilot.requests] == [(3, "right")]
+    assert errors and errors[0].startswith("blimp 1 cannot see blimp 3")
+    switched = next(s.t_s for s in samples if s.leader == 3)
+    after = [s for s in samples if s.t_s >= switched]
+    assert all(s.leader == 3 for s in after)
+    assert session.pipeline.swarm.alerts() == []          # the error cleared itself
+    assert after[0].roles[1] == Role.FOLLOWER and after[0].follows[1] == 3
+    roles_of_2 = [s.roles[2] for s in after]
+    assert Role.SEARCHING in roles_of_2                   # the blimp not involved scans...
+    assert roles_of_2[-1] == Role.FOLLOWER                # ...until it follows the new leader
+    end = samples[-1]
+    assert end.follows == {1: 3, 2: 3, 3: 0} and all(end.valid.values())
+
+
+@pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
+def test_lockstep_flight_is_deterministic():
+    """DESIGN.md contract 5 through the ground station: the same seed gives the same flight
+    (nothing in the Pipeline or the Links reads a wall clock)."""
+    from groundstation.lockstep import LockstepSession
+    from groundstation.pilot import PilotParams, ScriptedPilot
+    from sitl.world import World
+
+    def flight():
+        with World(3, seed=4, scenario="triangle", livery="tinted") as world:
+            session = LockstepSession(world, sitl_config(3, tinted=True),
+                                      ScriptedPilot(COURSE, params=PilotParams(cruise=0.35)))
+            return [repr((s.t_s, s.roles, s.estimated_m, s.positions)) for s in session.run(8.0)]
+
+    first, second = flight(), flight()  # repr: NaN (no estimate yet) compares unequal to itself
+    assert len(first) == 161 and first == second  # 20 Hz control from t = 0.01 s to 8 s
+
+
+SIGNING_CASES = [
+    # (what, the ground station's key, expected (mode, armed) of blimp 1 and blimp 2)
+    # the swarm's key: armed, the leader in OPERATOR, the follower in FOLLOWER
+    ("right_key", bytes(range(1, 33)), {1: (1, True), 2: (2, True)}),
+    # no key: unsigned commands are refused; the blimps stay disarmed, holding
+    ("unsigned", None, {1: (0, False), 2: (0, False)}),
+    # another key: refused both ways (its telemetry fails our signature check too)
+    ("wrong_key", bytes(32), {1: None, 2: None}),
+]
+
+
+@pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
+@pytest.mark.parametrize("what,key,expected", SIGNING_CASES, ids=[c[0] for c in SIGNING_CASES])
+def test_signed_swarm_obeys_only_its_key(dialect, what, key, expected):
+    """DESIGN.md contract 6 with the real firmware: each blimp is keyed over its wired port
+    (SETUP_SIGNING), then the ground station flies it over the radio."""
+    import time
+    from dataclasses import replace
+
+    from groundstation.lockstep import LockstepSession
+    from groundstation.pilot import ManualInput
+    from sitl.world import World
+
+    swarm_key = bytes(range(1, 33))
+    with World(2, seed=1, scenario="line", livery="tinted") as world:
+        for k in (1, 2):
+            mav = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
+            stamp = int((time.time() - 1420070400) * 100_000)
+            world.wired(k).write(dialect.MAVLink_setup_signing_message(
+                k, 1, list(swarm_key), stamp).pack(mav))
+        world.step(0.2)
+        cfg = replace(sitl_config(2, tinted=True), signing_key=key)
+        session = LockstepSession(world, cfg, ManualInput())
+        session.run(4.0)
+    got = {}
+    for k in (1, 2):
+        tel = session.pipeline.status[k].telemetry
+        got[k] = None if tel is None else (tel.mode, tel.armed)
+    assert got == expected

@@ -1,0 +1,215 @@
+"""The leader switch of the paper as a state machine (table-driven, one comment per case):
+the switch needs mutual visibility, else the leader-selection error; the blimp not involved
+searches until it sees the new leader; lost-leader alerts; the turn rule; the switch assistant;
+the BLIMP_SWARM_ROLE content, packed by the real dialect."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from groundstation.swarm import (
+    AlertKind,
+    Phase,
+    Role,
+    Side,
+    Swarm,
+    SwitchAssistant,
+    side_of,
+    turn_rule,
+)
+
+ORDER = (1, 2, 3)
+ALL = {(a, b) for a in ORDER for b in ORDER if a != b}
+
+
+def sees_from(pairs):
+    return lambda o, t: (o, t) in pairs
+
+
+def steady(pairs=ALL, leader=1) -> Swarm:
+    s = Swarm(ORDER, leader, search_timeout_s=5.0)
+    s.tick(0.0, sees_from(pairs))
+    return s
+
+
+def roles(s: Swarm) -> dict:
+    return {k: (s.role(k).name, s.follows(k)) for k in ORDER}
+
+
+SWITCH_CASES = [
+    # (name, who sees whom at the tick after the request, request, roles after, action, error)
+    # both see each other and the third sees the new leader: all follow blimp 2 at once
+    ("mutual_and_third_sees", ALL, 2,
+     {1: ("FOLLOWER", 2), 2: ("LEADER", 0), 3: ("FOLLOWER", 2)}, "switch", None),
+    # mutual visibility but the third blimp cannot see blimp 2: it searches for it
+    ("third_must_search", ALL - {(3, 2)}, 2,
+     {1: ("FOLLOWER", 2), 2: ("LEADER", 0), 3: ("SEARCHING", 2)}, "switch", None),
+    # the leader cannot see blimp 3: the paper's leader-selection error, no switch
+    ("leader_blind", ALL - {(1, 3)}, 3,
+     {1: ("LEADER", 0), 2: ("FOLLOWER", 1), 3: ("FOLLOWER", 1)}, "error_leader_blind",
+     "blimp 1 cannot see blimp 3: yaw the leader to bring it into view"),
+    # the new leader cannot see the current one: no switch either
+    ("new_blind", ALL - {(3, 1)}, 3,
+     {1: ("LEADER", 0), 2: ("FOLLOWER", 1), 3: ("SEARCHING", 1)}, "error_new_blind",
+     "blimp 3 cannot see blimp 1"),
+    # asking for the current leader changes nothing
+    ("same_leader", ALL, 1,
+     {1: ("LEADER", 0), 2: ("FOLLOWER", 1), 3: ("FOLLOWER", 1)}, "nothing", None),
+]
+
+
+@pytest.mark.parametrize("name,pairs,new,after,action,error", SWITCH_CASES,
+                         ids=[c[0] for c in SWITCH_CASES])
+def test_switch_table(name, pairs, new, after, action, error):
+    s = steady()
+    s.request_switch(new, 1.0)
+    assert s.tick(1.1, sees_from(pairs)) == action
+    assert roles(s) == after
+    texts = [a.text for a in s.alerts() if a.kind is AlertKind.LEADER_SELECTION]
+    if error is None:
+        assert texts == []
+    else:
+        assert len(texts) == 1 and texts[0].startswith(error)
+    assert s.s.epoch == (1 if action == "switch" else 0)
+
+
+def test_error_clears_itself_when_the_operator_yaws_the_leader_into_view():
+    s = steady()
+    s.request_switch(3, 1.0)
+    blind = ALL - {(1, 3)}
+    for k in range(5):  # the operator is still yawing
+        s.tick(1.1 + 0.1 * k, sees_from(blind))
+    assert s.pending == 3 and s.s.phase is Phase.PENDING
+    assert s.alerts()[0].since_s == pytest.approx(1.1)  # one alert, raised once
+    # blimp 3 comes into the leader's view: the switch happens and the error is gone
+    assert s.tick(2.0, sees_from(ALL)) == "switch"
+    assert s.leader == 3 and s.pending == 0 and s.alerts() == []
+
+
+def test_search_path_third_blimp_finds_the_new_leader():
+    s = steady()
+    s.request_switch(2, 1.0)
+    no_32 = ALL - {(3, 2)}
+    s.tick(1.1, sees_from(no_32))
+    assert s.role(3) is Role.SEARCHING
+    for k in range(10):  # rotating, not yet in view
+        s.tick(1.2 + 0.1 * k, sees_from(no_32))
+        assert s.role(3) is Role.SEARCHING
+    s.tick(2.5, sees_from(ALL))  # blimp 2 enters its field of view: it follows at once
+    assert (s.role(3), s.follows(3)) == (Role.FOLLOWER, 2)
+
+
+def test_search_timeout_raises_lost_leader_and_finding_clears_it():
+    s = steady()
+    lost = ALL - {(2, 1)}
+    s.tick(1.0, sees_from(lost))           # blimp 2 loses the leader: searches
+    assert s.role(2) is Role.SEARCHING
+    s.tick(5.9, sees_from(lost))
+    assert [a.kind for a in s.alerts()] == []
+    s.tick(6.1, sees_from(lost))           # past the 5 s timeout: the alert
+    (alert,) = s.alerts()
+    assert alert.kind is AlertKind.LOST_LEADER and alert.sysid == 2
+    assert s.role(2) is Role.SEARCHING     # and it keeps searching
+    s.tick(7.0, sees_from(ALL))
+    assert s.role(2) is Role.FOLLOWER and s.alerts() == []
+
+
+def test_bridged_track_keeps_following_through_a_dropout():
+    s = steady()
+    # blimp 2 has no fresh detection of 1, but its Kalman track still holds
+    s.tick(1.0, sees_from(ALL - {(2, 1)}), tracks=sees_from(ALL))
+    assert s.role(2) is Role.FOLLOWER
+
+
+EVENT_CASES = [
+    # (name, events after a pending request for blimp 3, phase after, pending after)
+    # the operator cancels: back to steady, error gone
+    ("cancel", [("cancel",)], Phase.STEADY, 0),
+    # the operator picks the current leader again: same as cancel
+    ("pick_current", [("request", 1)], Phase.STEADY, 0),
+    # a second request replaces the first
+    ("replace", [("request", 2)], Phase.PENDING, 2),
+    # a blimp that is not in the swarm is refused and the pending request stays
+    ("unknown", [("request", 9)], Phase.PENDING, 3),
+]
+
+
+@pytest.mark.parametrize("name,events,phase,pending", EVENT_CASES, ids=[c[0] for c in EVENT_CASES])
+def test_request_and_cancel_table(name, events, phase, pending):
+    s = steady()
+    s.request_switch(3, 1.0)
+    s.tick(1.1, sees_from(ALL - {(1, 3)}))
+    for ev in events:
+        if ev[0] == "cancel":
+            s.cancel_switch(1.2)
+        else:
+            s.request_switch(ev[1], 1.2)
+    assert (s.s.phase, s.pending) == (phase, pending)
+    if name == "unknown":
+        assert any(a.kind is AlertKind.SWITCH_REFUSED for a in s.alerts())
+    if phase is Phase.STEADY:
+        assert not any(a.kind is AlertKind.LEADER_SELECTION for a in s.alerts())
+
+
+TURN_CASES = [
+    # (order, leader, side, new leader): the paper: left -> i+1, right -> i+2 (modulo)
+    ((1, 2, 3), 1, Side.LEFT, 2),
+    ((1, 2, 3), 1, Side.RIGHT, 3),
+    ((1, 2, 3), 3, Side.LEFT, 1),
+    ((1, 2, 3), 2, Side.RIGHT, 1),
+    ((4, 7, 9, 5), 9, Side.RIGHT, 4),
+]
+
+
+@pytest.mark.parametrize("order,leader,side,new", TURN_CASES)
+def test_turn_rule(order, leader, side, new):
+    assert turn_rule(order, leader, side) == new
+
+
+SIDE_CASES = [
+    # (heading [rad], from, to, side) in NED: yaw 0 = north, east is to the right
+    (0.0, (0.0, 0.0), (5.0, 3.0), Side.RIGHT),
+    (0.0, (0.0, 0.0), (5.0, -3.0), Side.LEFT),
+    (math.pi / 2, (0.0, 0.0), (2.0, 5.0), Side.LEFT),    # heading east, next point north
+    (math.pi / 2, (0.0, 0.0), (-2.0, 5.0), Side.RIGHT),  # heading east, next point south
+]
+
+
+@pytest.mark.parametrize("heading,a,b,side", SIDE_CASES)
+def test_side_of_next_waypoint(heading, a, b, side):
+    assert side_of(heading, a, b) is side
+
+
+def test_assistant_proposes_on_a_sustained_sharp_turn():
+    a = SwitchAssistant(turn_rate_rad_s=0.35, command_fraction=0.6, hold_s=1.0)
+    # a gentle right turn: nothing
+    assert a.update(0.0, ORDER, 1, 0.3, 0.1) is None
+    # a sharp right stick, held: after 1 s the turn rule's right choice (i+2)
+    assert a.update(1.0, ORDER, 1, 0.9) is None
+    assert a.update(1.5, ORDER, 1, 0.9) is None
+    p = a.update(2.0, ORDER, 1, 0.9)
+    assert p is not None and p.new_leader == 3 and p.side is Side.RIGHT
+    # ignoring it keeps the assistant quiet for its cooldown
+    a.ignore(2.1)
+    assert a.update(3.5, ORDER, 1, 0.9) is None
+    # a sharp left turn by measured yaw rate: i+1
+    b = SwitchAssistant(hold_s=0.5)
+    b.update(0.0, ORDER, 2, 0.0, -0.5)
+    assert b.update(0.6, ORDER, 2, 0.0, -0.5).new_leader == 3
+
+
+def test_role_message_packs_with_the_dialect(dialect):
+    s = steady()
+    s.request_switch(2, 1.0)
+    s.tick(1.1, sees_from(ALL - {(3, 2)}))
+    fields = s.role_message(1234)
+    mav = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
+    buf = dialect.MAVLink_blimp_swarm_role_message(**fields).pack(mav)
+    (msg,) = dialect.MAVLink(None).parse_buffer(buf)
+    assert msg.leader_sysid == 2 and msg.epoch == 1 and msg.count == 3
+    assert list(msg.sysid[:3]) == [1, 2, 3]
+    assert list(msg.role[:3]) == [dialect.BLIMP_ROLE_FOLLOWER, dialect.BLIMP_ROLE_LEADER,
+                                  dialect.BLIMP_ROLE_SEARCHING]
+    assert list(msg.follows[:3]) == [2, 0, 2]
