@@ -1,6 +1,8 @@
-"""Instructions per firmware main-loop iteration (estimation + control + mixer + handling one
-BLIMP_SETPOINT message), counted by valgrind's callgrind on the host build (-O2, the host flags of
-firmware/firmware.mk): repeatable whatever the machine load. Budget (issue 3): <= 20,000."""
+"""Instructions per firmware main-loop iteration (estimation + link + failsafe + control + mixer,
+with one BLIMP_SETPOINT arriving and handled every iteration), counted by valgrind's callgrind on
+the host build (-O2, the host flags of firmware/firmware.mk): repeatable whatever the machine load.
+Unkeyed, and keyed (signed setpoint in, signed telemetry out: DESIGN.md contract 6).
+Budget (firmware-core issue): <= 20,000. Prints one line."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 N = 2000
+WARMUP = 300          # iterations the driver runs before arming, also counted
 BUDGET = 20_000
 
 
@@ -22,6 +25,18 @@ def sources() -> list[str]:
     m = re.search(r"^FW_HOST_SRCS := (.*)$", out, re.M)
     assert m, "FW_HOST_SRCS not found in make's database"
     return m.group(1).split()
+
+
+def per_iteration(exe: Path, mode: str) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "callgrind.out"
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                        "--toggle-collect=bench_iteration", str(exe), str(N), mode],
+                       cwd=REPO, check=True, capture_output=True)
+        text = out.read_text()
+    m = re.search(r"^summary:\s+(\d+)", text, re.M) or re.search(r"^totals:\s+(\d+)", text, re.M)
+    assert m, "no instruction total in callgrind output"
+    return int(m.group(1)) / (N + WARMUP)
 
 
 def main() -> int:
@@ -35,20 +50,14 @@ def main() -> int:
               "-isystem", "build/mavlink/c"]
     subprocess.run(["gcc", *cflags, "-o", str(exe), "bench/fw_loop_driver.c", *sources(), "-lm"],
                    cwd=REPO, check=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "callgrind.out"
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                        "--toggle-collect=bench_iteration", str(exe), str(N)],
-                       cwd=REPO, check=True, capture_output=True)
-        text = out.read_text()
-    m = re.search(r"^summary:\s+(\d+)", text, re.M) or re.search(r"^totals:\s+(\d+)", text, re.M)
-    assert m, "no instruction total in callgrind output"
-    total = int(m.group(1))
-    # bench_iteration runs 300 times before arming and N times after: count all of them.
-    per_iter = total / (N + 300)
-    verdict = "within" if per_iter <= BUDGET else "OVER"
-    print(f"firmware_loop: {per_iter:,.0f} instructions per main-loop iteration "
-          f"(callgrind, host -O2, {N + 300} iterations; budget {BUDGET:,}: {verdict})")
+    plain = per_iteration(exe, "unsigned")
+    keyed = per_iteration(exe, "signed")
+
+    def verdict(x: float) -> str:
+        return "within" if x <= BUDGET else "OVER"
+    print(f"firmware_loop: {plain:,.0f} instructions per main-loop iteration unkeyed "
+          f"({verdict(plain)} budget {BUDGET:,}), {keyed:,.0f} keyed ({verdict(keyed)}: signed "
+          f"setpoint in, signed telemetry out) (callgrind, host -O2, {N + WARMUP} iterations)")
     return 0
 
 

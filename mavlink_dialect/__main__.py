@@ -4,7 +4,7 @@ build/mavlink (the Makefile's `dialect` target calls this)."""
 import argparse
 import sys
 
-from . import build_dir, generate, is_current
+from . import generate, is_current
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -88,7 +88,8 @@ def generate_c(messages) -> str:
         out.append("            emit(&rep);")
         out.append("            break;")
         out.append("        }")
-    out += ["        default:", '            fprintf(stderr, "UNKNOWN %u\\n", (unsigned)msg.msgid);',
+    out += ["        default:",
+            '            fprintf(stderr, "UNKNOWN %u\\n", (unsigned)msg.msgid);',
             "        }", "    }", "    return 0;", "}", ""]
     return "\n".join(out)
 

@@ -50,7 +50,8 @@ def default_params() -> Params:
 
 
 def run_timeline(fs, inputs_at, t_end_s: float, step_s: float = 0.01, params=None):
-    """Step from t=0 to t_end; inputs_at(t_us) -> Inputs. Returns [(t_s, flags, action, changed)]."""
+    """Step from t=0 to t_end; inputs_at(t_us) -> Inputs.
+    Returns [(t_s, flags, action, changed)]."""
     p = params or default_params()
     st = State()
     fs.failsafe_reset(C.byref(st))

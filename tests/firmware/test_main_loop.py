@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from tests.firmware.hostboard import FOLLOWER, HOLD, OPERATOR, G, Board
+from tests.firmware.hostboard import FOLLOWER, HOLD, OPERATOR, Board, G
 
 SP_TIMEOUT, LINK_LOST = 0x01, 0x02
 OK, NOT_FINITE, RANGE, BAD_MODE = 0, 1, 2, 3

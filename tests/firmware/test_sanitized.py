@@ -30,9 +30,9 @@ def test_firmware_suite_under_asan_and_ubsan():
     env = dict(os.environ, BLIMP_FW_VARIANT="host-san", LD_PRELOAD=f"{asan}:{ubsan}",
                ASAN_OPTIONS="detect_leaks=0:halt_on_error=1:abort_on_error=1",
                UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
+    me = f"{HERE / Path(__file__).name}::test_firmware_suite_under_asan_and_ubsan"
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                           str(HERE), "--deselect",
-                           f"{HERE / Path(__file__).name}::test_firmware_suite_under_asan_and_ubsan"],
+                           str(HERE), "--deselect", me],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     tail = (proc.stdout + proc.stderr)[-4000:]
     assert proc.returncode == 0, tail
