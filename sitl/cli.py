@@ -192,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--video-port-base", type=int, default=8600)
     run.add_argument("--qemu", action="store_true",
                      help="fly the flashed STM32F405 image in QEMU over HIL (docs/board.md)")
+    sub.add_parser("experiment", add_help=False,
+                   help="the paper's Table I experiment (blimp-sitl experiment --help)")
     return ap
 
 
@@ -263,6 +265,10 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["experiment"]:   # its own parser: sitl/experiment.py (docs/experiment.md)
+        from sitl.experiment import main as experiment_main
+        return experiment_main(argv[1:])
     args = build_parser().parse_args(argv)
     if args.command == "run":
         return run(args)

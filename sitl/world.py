@@ -62,7 +62,8 @@ class World:
                  params: SimParams | None = None, firmware: bool = True,
                  cameras: bool = True, radio: str | RadioParams | None = None,
                  log_path: str | Path | None = None, log_rate_hz: float = 50.0,
-                 livery: str = "band", storage_root: Path | None = None):
+                 livery: str = "band", storage_root: Path | None = None,
+                 start: scenarios.Start | None = None):
         if not 1 <= n_blimps <= 12:
             raise ValueError(f"n_blimps must be in 1..12 (identity table), got {n_blimps}")
         self.params = params or SimParams()
@@ -83,7 +84,7 @@ class World:
         self.time_us = 0
         self._requested_us = 0.0
         self.af = Airframes(p.airframe, n_blimps)
-        start = scenarios.make(scenario, n_blimps, s_scn, p.room)
+        start = start if start is not None else scenarios.make(scenario, n_blimps, s_scn, p.room)
         self.af.p[:] = start.position_m
         self.af.q[:] = euler_to_quat(np.zeros(n_blimps), np.zeros(n_blimps), start.yaw_rad)
         self.af.sync()

@@ -29,7 +29,7 @@ venv() {
   fi
   echo "setup: creating .venv and installing the pinned Python packages (one minute or two)..."
   [ -x .venv/bin/python ] || "$py" -m venv .venv
-  .venv/bin/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test]'
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test,cluster]'
   echo "$want" > .venv/.installed
   echo "setup: .venv ready"
 }

@@ -1,0 +1,706 @@
+"""The paper's experiment (Table I, Figs. 7-8) as seeded lockstep trials: three blimps in a random
+initial formation fly a course with two consecutive sharp turns at waypoints j and j+1 to a goal;
+the leader is flown by the scripted pilot, the followers by camera alone (real firmware in the
+loop through sitl.world.World, real ground-station Pipeline through groundstation.lockstep).
+Two conditions: the paper's leader switch at the turns, and none. docs/experiment.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import inspect
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from sitl import metrics
+
+TURNS = ("RR", "LL", "RL", "LR")   # direction of the turn at waypoint j, then at j+1
+START_HOLD_S = 15.0                # the pilot waits this long for the formation to form
+SETTLE_S = 8.0                     # the trial goes on this long after the leader reaches the goal
+MARGIN_M = 0.9                     # the course (and the formation behind its start) keeps this
+BEHIND_M = 2.6                     # room behind the start for the initial formation
+
+
+@dataclass(frozen=True)
+class Variant:
+    """What a campaign varies beyond the paper's one course (the defaults are the paper's)."""
+    turn_deg: float = 90.0          # each of the two turns
+    turns: str = "RR"               # RR, LL (same way twice, a U), RL, LR (a zigzag)
+    followers: int = 2              # the paper: three blimps
+    hfov_deg: float = 70.0          # the follower cameras' horizontal field of view
+    radio: str = "wifi"             # sitl.params.RADIO_PRESETS
+    livery: str = "tinted"          # band: colour band only (hidden near the nose/tail axis)
+    legs_m: tuple[float, float, float] = (5.0, 3.5, 3.5)  # start -> j, j -> j+1, j+1 -> goal
+    cruise: float = 0.35            # the pilot's forward stick on a straight leg
+    reaction_delay_s: float = 0.4
+    stick_rate_per_s: float = 2.0
+    # the pilot gives no forward stick beyond this heading error (PilotParams default 0.8 rad:
+    # it turns nearly in place at a 90 deg waypoint); larger keeps speed through the turn
+    turn_slowdown_rad: float = 0.8
+    arrive_radius_m: float = metrics.ARRIVE_RADIUS_M   # the pilot's "at the waypoint" (0.6 m)
+    time_limit_s: float = 150.0
+
+    def label(self) -> str:
+        return (f"turn {self.turn_deg:g} deg {self.turns}, {self.followers} followers, "
+                f"hfov {self.hfov_deg:g} deg, radio {self.radio}, livery {self.livery}")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    seed: int
+    switch: bool
+    variant: Variant = field(default_factory=Variant)
+
+    @property
+    def name(self) -> str:
+        return f"{'switch' if self.switch else 'noswitch'}_{self.seed}"
+
+
+# ---- course and initial formation --------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Course:
+    start_ne: tuple[float, float]
+    heading_rad: float                          # from the start toward waypoint j (NED yaw)
+    waypoints_ne: list[tuple[float, float]]     # [waypoint j, waypoint j+1, goal]
+
+
+def course(v: Variant, room_length_m: float = 12.0, room_width_m: float = 8.0) -> Course:
+    """The start, waypoints j and j+1 and the goal: legs of v.legs_m joined by two turns of
+    v.turn_deg in the directions v.turns. Laid out heading north, or east when that fits better,
+    then centred in the room (with room behind the start for the formation)."""
+    if len(v.turns) != 2 or any(c not in "LR" for c in v.turns):
+        raise ValueError(f"turns must be two of L/R, e.g. RR or RL, got {v.turns!r}")
+    turn = math.radians(v.turn_deg)
+    best = None
+    for h0 in (0.0, math.pi / 2, math.pi, -math.pi / 2):
+        pts = [np.zeros(2)]
+        h = h0
+        back = -BEHIND_M * np.array([math.cos(h0), math.sin(h0)])
+        for leg, side in zip(v.legs_m, (None, v.turns[0], v.turns[1]), strict=True):
+            if side is not None:
+                h += turn if side == "R" else -turn   # NED: positive yaw turns right
+            pts.append(pts[-1] + leg * np.array([math.cos(h), math.sin(h)]))
+        allp = np.array(pts + [back])
+        lo, hi = allp.min(0), allp.max(0)
+        span = hi - lo
+        slack = min(room_length_m - span[0], room_width_m - span[1])
+        if best is None or slack > best[0]:
+            best = (slack, h0, pts, lo, span)
+    slack, h0, pts, lo, span = best
+    if slack < 2 * MARGIN_M:
+        raise ValueError(f"the course ({v.legs_m} m legs, {v.turn_deg:g} deg {v.turns}) does not "
+                         f"fit the {room_length_m:g} m x {room_width_m:g} m room")
+    offset = np.array([room_length_m, room_width_m]) / 2 - (lo + span / 2)
+    pts = [tuple(float(c) for c in p + offset) for p in pts]
+    return Course(pts[0], h0, pts[1:])
+
+
+def initial_formation(c: Course, followers: int, rng: np.random.Generator,
+                      d_setpoint_m: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """Random initial formation (paper: "we set the initial formation to be random"): the leader
+    at the start facing waypoint j; each follower behind it at a random range (0.8 to 1.4 x the
+    distance setpoint from its camera) and bearing (+-60 deg off the leader's tail), at least
+    1.1 m from every other blimp, facing the leader within +-20 deg (so it can find it);
+    heights 1.0-1.4 m. Returns (positions (N, 3) world NED, yaws (N,))."""
+    h0 = c.heading_rad
+    pos = [np.array([c.start_ne[0], c.start_ne[1]])]
+    yaw = [h0]
+    for _ in range(followers):
+        for _attempt in range(1000):
+            rng_m = rng.uniform(0.8, 1.4) * d_setpoint_m + 0.41
+            off = rng.uniform(-math.radians(60), math.radians(60))
+            ang = h0 + math.pi + off
+            p = pos[0] + rng_m * np.array([math.cos(ang), math.sin(ang)])
+            if all(np.linalg.norm(p - q) > 1.1 for q in pos):
+                break
+        else:
+            raise RuntimeError("no room for the initial formation")
+        to_leader = math.atan2(pos[0][1] - p[1], pos[0][0] - p[0])
+        pos.append(p)
+        yaw.append(to_leader + rng.uniform(-math.radians(20), math.radians(20)))
+    h = rng.uniform(1.0, 1.4, followers + 1)
+    h[0] = 1.2
+    p3 = np.column_stack([np.array(pos), -h])
+    return p3, np.array(yaw)
+
+
+# ---- the pilot --------------------------------------------------------------------------------
+
+def make_pilot(c: Course, switch: bool, v: Variant):
+    """The scripted pilot (groundstation.pilot) on this course; it holds the leader still for
+    START_HOLD_S while the followers form up, as an operator would, then flies."""
+    from groundstation.pilot import OperatorCommand, PilotParams, ScriptedPilot
+
+    class CoursePilot(ScriptedPilot):
+        def _decide(self, view):
+            cmd, request = super()._decide(view)
+            if view.t_s < START_HOLD_S:
+                cmd = OperatorCommand(0.0, cmd.vertical, 0.0)
+            return cmd, request
+
+    params = PilotParams(cruise=v.cruise, reaction_delay_s=v.reaction_delay_s,
+                         stick_rate_per_s=v.stick_rate_per_s,
+                         slow_heading_error_rad=v.turn_slowdown_rad,
+                         arrive_radius_m=v.arrive_radius_m)
+    # the turn rule is applied on reaching waypoint j and waypoint j+1 (indices 0 and 1)
+    return CoursePilot(c.waypoints_ne, switch_at=(0, 1) if switch else (), params=params)
+
+
+# ---- one trial ----------------------------------------------------------------------------------
+
+def _world(spec: TrialSpec, start_pos: np.ndarray, start_yaw: np.ndarray):
+    """A World with the experiment's start. Uses World(start=...) when the simulator offers it,
+    else places the airframes before the first step (nothing has run yet: equivalent)."""
+    from sitl.frames import euler_to_quat
+    from sitl.params import SimParams
+    from sitl.world import World
+
+    v = spec.variant
+    base = SimParams()
+    params = replace(base, camera=replace(base.camera, hfov_rad=math.radians(v.hfov_deg)))
+    n = v.followers + 1
+    kwargs = dict(seed=spec.seed, scenario="line", params=params, radio=v.radio,
+                  livery=v.livery)
+    if "start" in inspect.signature(World.__init__).parameters:
+        from sitl.scenarios import Start
+        return World(n, start=Start(start_pos, start_yaw), **kwargs)
+    world = World(n, **kwargs)
+    world.af.p[:] = start_pos
+    world.af.q[:] = euler_to_quat(np.zeros(n), np.zeros(n), start_yaw)
+    world.af.sync()
+    return world
+
+
+def _config(v: Variant):
+    from groundstation.config import Calibration, focal_from_fov, sitl_config
+
+    cfg = sitl_config(v.followers + 1, tinted=(v.livery == "tinted"))
+    w, h = 320, 240
+    cal = Calibration(focal_from_fov(w, math.radians(v.hfov_deg)), (w / 2, h / 2), (w, h))
+    return replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
+
+
+def trajectory_from_samples(samples, order: tuple[int, ...]) -> metrics.Trajectory:
+    """groundstation.lockstep.Sample list -> metrics.Trajectory."""
+    t = np.array([s.t_s for s in samples])
+    pos = np.array([[s.positions[k][:2] for k in order] for s in samples])
+    leader = np.array([s.leader for s in samples])
+    follows = np.array([[s.follows[k] for k in order] for s in samples])
+    valid = np.array([[s.valid.get(k, True) if s.follows[k] else True for k in order]
+                      for s in samples], dtype=bool)
+    true_d = np.array([[s.true_m.get(k, math.nan) if s.follows[k] else math.nan for k in order]
+                       for s in samples])
+    return metrics.Trajectory(t, pos, leader, follows, valid, true_d, tuple(order))
+
+
+@dataclass
+class TrialResult:
+    spec: TrialSpec
+    metrics: dict
+    course: Course
+    order: tuple[int, ...]
+    columns: dict            # per-sample arrays (t_s, pos_m, leader, follows, valid, ...)
+    swarm_log: list[str]
+    collisions: int
+    wall_s: float
+
+    def summary(self) -> dict:
+        return {"name": self.spec.name, "seed": self.spec.seed, "switch": self.spec.switch,
+                "variant": asdict(self.spec.variant), **self.metrics,
+                "collisions": self.collisions, "wall_s": round(self.wall_s, 3),
+                "waypoints_ne": self.course.waypoints_ne, "start_ne": self.course.start_ne}
+
+
+def _session_class():
+    from groundstation.lockstep import LockstepSession
+
+    class ExperimentSession(LockstepSession):
+        """LockstepSession that also keeps each blimp's true heading per sample (for the
+        bearing diagnostic; the operator's view has it, the control path does not)."""
+
+        def _sample(self, now, poses):
+            sample = super()._sample(now, poses)
+            if not hasattr(self, "yaws"):
+                self.yaws = []
+            self.yaws.append([poses[k].yaw_rad for k in self.cfg.order])
+            return sample
+
+    return ExperimentSession
+
+
+def run_trial(spec: TrialSpec) -> TrialResult:
+    """One lockstep trial: World (firmware in the loop) + the ground station's Pipeline."""
+    LockstepSession = _session_class()
+
+    wall0 = time.perf_counter()
+    v = spec.variant
+    c = course(v)
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, 7]))
+    start_pos, start_yaw = initial_formation(c, v.followers, rng)
+    cfg = _config(v)
+    pilot = make_pilot(c, spec.switch, v)
+    with _world(spec, start_pos, start_yaw) as world:
+        session = LockstepSession(world, cfg, pilot)
+        done_at = None
+        while session.now_s < v.time_limit_s:
+            session.run(1.0)
+            if pilot.done and done_at is None:
+                done_at = session.now_s
+            if done_at is not None and session.now_s >= done_at + SETTLE_S:
+                break
+        samples = session.samples
+        yaws = np.array(session.yaws)
+        cam_x = float(world.params.camera.position_m[0])
+        # blimp-blimp contacts: the room reports each one once per blimp of the pair
+        collisions = sum(1 for e in world.collisions if str(e.other).startswith("blimp")) // 2
+        swarm_log = list(session.pipeline.swarm.s.log)
+    order = cfg.order
+    traj = trajectory_from_samples(samples, order)
+    m = metrics.evaluate(traj, c.waypoints_ne, cfg.formation.d_setpoint_m,
+                         arrive_radius_m=v.arrive_radius_m)
+    roles = np.array([[s.roles[k] for k in order] for s in samples])
+    est = np.array([[s.estimated_m.get(k, math.nan) for k in order] for s in samples])
+    heights = np.array([[s.positions[k][2] for k in order] for s in samples])
+    cols = {"t_s": traj.t_s, "pos_m": traj.pos_m, "height_m": heights, "leader": traj.leader,
+            "follows": traj.follows, "roles": roles, "valid": traj.valid,
+            "est_d_m": est, "true_d_m": traj.true_d_m,
+            "area_m2": metrics.formation_area(traj.pos_m), "yaw_rad": yaws,
+            "bearing_rad": metrics.target_bearing(traj.pos_m, yaws, traj.follows, order, cam_x)}
+    md = m.as_dict()
+    # diagnostic: how near the edge of the field of view the followed blimp came (after the
+    # formation formed; a searching blimp's target is often far outside, so followers only)
+    after = traj.t_s >= (m.acquired_s if math.isfinite(m.acquired_s) else math.inf)
+    fol = np.array([[r == 2 for r in row] for row in roles]) & after[:, None]
+    b = np.abs(cols["bearing_rad"][fol])
+    md["peak_bearing_deg"] = float(np.degrees(np.nanmax(b))) if b.size else math.nan
+    md["p95_bearing_deg"] = float(np.degrees(np.nanpercentile(b, 95))) if b.size else math.nan
+    return TrialResult(spec, md, c, order, cols, swarm_log, collisions,
+                       time.perf_counter() - wall0)
+
+
+def synthetic_trial(spec: TrialSpec) -> TrialResult:
+    """A cheap stand-in for run_trial (no simulator): the formation moves along the course with
+    seeded noise on the followers' offsets. For testing the runners, the outputs and the Dask
+    mode, and for measuring their overhead."""
+    wall0 = time.perf_counter()
+    c = course(spec.variant)
+    rng = np.random.default_rng(spec.seed)
+    path = np.array([c.start_ne] + list(c.waypoints_ne))
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.linspace(0.0, seg.sum() + 1.0, 200)
+    lead = np.column_stack([np.interp(s, np.r_[0, np.cumsum(seg)], path[:, i]) for i in (0, 1)])
+    back = np.roll(lead, 40, axis=0)
+    back[:40] = lead[0]
+    n = spec.variant.followers + 1
+    pos = np.stack([lead] + [back + rng.normal(0, 0.3, 2) + (k - n / 2) * 0.6
+                             for k in range(1, n)], axis=1)
+    t = np.arange(len(s)) * 0.25
+    order = tuple(range(1, n + 1))
+    follows = np.tile([0] + [1] * (n - 1), (len(t), 1))
+    valid = rng.random((len(t), n)) > 0.02
+    valid[:, 0] = True
+    true_d = np.linalg.norm(pos - pos[:, :1], axis=2)
+    true_d[:, 0] = math.nan
+    traj = metrics.Trajectory(t, pos, np.ones(len(t), int), follows, valid, true_d, order)
+    m = metrics.evaluate(traj, c.waypoints_ne, 1.5)
+    cols = {"t_s": t, "pos_m": pos, "height_m": np.full((len(t), n), 1.2), "leader": traj.leader,
+            "follows": follows, "roles": np.where(follows == 0, 1, 2), "valid": valid,
+            "est_d_m": true_d, "true_d_m": true_d, "area_m2": metrics.formation_area(pos)}
+    return TrialResult(spec, m.as_dict(), c, order, cols, [], 0, time.perf_counter() - wall0)
+
+
+def trajectory_of(result: TrialResult) -> metrics.Trajectory:
+    c = result.columns
+    return metrics.Trajectory(c["t_s"], c["pos_m"], c["leader"], c["follows"], c["valid"],
+                              c["true_d_m"], result.order)
+
+
+# ---- running many -------------------------------------------------------------------------------
+
+class Progress:
+    """A one-line progress bar on stderr: done/total, rate, time left."""
+
+    def __init__(self, total: int, stream=None, width: int = 30):
+        self.total, self.done, self.width = total, 0, width
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = time.monotonic()
+
+    def step(self, note: str = "") -> None:
+        self.done += 1
+        el = time.monotonic() - self.t0
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(frac * self.width)
+        left = el / self.done * (self.total - self.done) if self.done else 0.0
+        self.stream.write(f"\r[{bar:<{self.width}}] {self.done}/{self.total} "
+                          f"{el:5.0f} s, ~{left:4.0f} s left {note:<24}")
+        if self.done == self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _init_worker() -> None:
+    # one trial is one process: keep numpy/OpenCV from fanning out over the other workers' cores
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def run_many(specs: list, fn: Callable = run_trial, jobs: int | None = None,
+             cluster: str | None = None, progress: bool = True) -> list:
+    """fn over specs, results in the order of specs: on a Dask cluster (scheduler address or a
+    distributed.Client), else over `jobs` local processes (default: every core), else inline
+    (jobs=1)."""
+    bar = Progress(len(specs)) if progress else None
+    results: list = [None] * len(specs)
+    if cluster is not None:
+        from distributed import Client, as_completed
+
+        client = cluster if isinstance(cluster, Client) else Client(cluster)
+        try:
+            futures = client.map(fn, specs, pure=False)
+            index = {f.key: k for k, f in enumerate(futures)}
+            for fut in as_completed(futures):
+                results[index[fut.key]] = fut.result()
+                if bar:
+                    bar.step()
+        finally:
+            if not isinstance(cluster, Client):
+                client.close()
+        return results
+    jobs = jobs or os.cpu_count() or 1
+    if jobs == 1 or len(specs) <= 1:
+        for k, s in enumerate(specs):
+            results[k] = fn(s)
+            if bar:
+                bar.step()
+        return results
+    ctx = multiprocessing.get_context("spawn")  # no forked copies of loaded firmware libraries
+    with ctx.Pool(min(jobs, len(specs)), initializer=_init_worker) as pool:
+        for k, r in pool.imap_unordered(_indexed, [(fn, k, s) for k, s in enumerate(specs)]):
+            results[k] = r
+            if bar:
+                bar.step()
+    return results
+
+
+def _indexed(job):
+    fn, k, spec = job
+    return k, fn(spec)
+
+
+def specs_for(trials: int, seed: int, switch: str, variant: Variant) -> list[TrialSpec]:
+    """The same seeds for every condition (paired trials)."""
+    conds = {"on": (True,), "off": (False,), "both": (True, False)}[switch]
+    return [TrialSpec(seed + k, sw, variant) for sw in conds for k in range(trials)]
+
+
+# ---- summaries and outputs ----------------------------------------------------------------------
+
+def _row(r) -> dict:
+    """A trial as its summary dict (a TrialResult, or the <name>.json a campaign wrote)."""
+    return r.summary() if isinstance(r, TrialResult) else r
+
+
+def condition_summary(results: list) -> dict:
+    """Per condition: completion rate with its 95% Wilson interval, mean area RMSE and the
+    other means with 95% t intervals. Takes TrialResults or their summary dicts."""
+    rows = [_row(r) for r in results]
+    out = {}
+    for sw in (True, False):
+        rs = [r for r in rows if r["switch"] == sw]
+        if not rs:
+            continue
+        k = sum(1 for r in rs if r["completed"])
+        lo, hi = metrics.wilson_interval(k, len(rs))
+        row = {"trials": len(rs), "completed": k, "rate": k / len(rs), "rate_ci95": [lo, hi]}
+        for key in ("area_rmse_m2", "average_area_m2", "area_std_m2", "distance_error_rms_m",
+                    "blind_s", "longest_gap_s"):
+            m, a, b = metrics.mean_interval(r[key] for r in rs)
+            row[key] = {"mean": m, "ci95": [a, b]}
+        row["collisions"] = sum(r["collisions"] for r in rs)
+        out["switch" if sw else "noswitch"] = row
+    return out
+
+
+def paired_summary(results: list) -> dict | None:
+    """Same seeds in both conditions: how many seeds only one condition completed, and the
+    mean paired difference of area RMSE (switch - no switch) with its 95% t interval."""
+    rows = [_row(r) for r in results]
+    on = {r["seed"]: r for r in rows if r["switch"]}
+    off = {r["seed"]: r for r in rows if not r["switch"]}
+    seeds = sorted(set(on) & set(off))
+    if not seeds:
+        return None
+    done = {s: (on[s]["completed"], off[s]["completed"]) for s in seeds}
+    only_on = sum(1 for a, b in done.values() if a and not b)
+    only_off = sum(1 for a, b in done.values() if b and not a)
+    diff = [on[s]["area_rmse_m2"] - off[s]["area_rmse_m2"] for s in seeds]
+    m, a, b = metrics.mean_interval(diff)
+    return {"pairs": len(seeds), "only_switch_completed": only_on,
+            "only_noswitch_completed": only_off,
+            "area_rmse_diff_m2": {"mean": m, "ci95": [a, b]}}
+
+
+def merge(dirs: list, out: Path | None = None) -> dict:
+    """The per-trial <name>.json of several campaign folders (e.g. seeds 1-6 and 7-20 of one
+    variant) summarised as one: {conditions, paired, trials}; written to out/summary.json when
+    out is given."""
+    rows = {}
+    for d in dirs:
+        for f in sorted(Path(d).glob("*switch_*.json")):
+            r = json.loads(f.read_text())
+            rows[(r["switch"], r["seed"])] = r
+    rs = list(rows.values())
+    summ = {"conditions": condition_summary(rs), "paired": paired_summary(rs),
+            "variant": rs[0]["variant"] if rs else None, "sources": [str(d) for d in dirs]}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(summ, indent=2, default=float) + "\n")
+    return summ
+
+
+def table(results: list[TrialResult], max_rows: int = 30) -> str:
+    """Table I's shape (one row per trial; the first max_rows), then the per-condition rates."""
+    lines = [f"{'Test case':<22}{'Completed':>10}{'Average Area':>14}{'Area RMSE':>11}"
+             f"{'Blind s':>9}  why not"]
+    for k, r in enumerate(results[:max_rows]):
+        m = r.metrics
+        lines.append(f"{'Case ' + str(k + 1) + ' ' + r.spec.name:<22}"
+                     f"{'Yes' if m['completed'] else 'No':>10}{m['average_area_m2']:>14.2f}"
+                     f"{m['area_rmse_m2']:>11.2f}{m['blind_s']:>9.1f}  {m['why_not']}")
+    if len(results) > max_rows:
+        lines.append(f"... {len(results) - max_rows} more trials in trials.csv")
+    lines.append("")
+    summ = condition_summary(results)
+    lines.append(f"{'condition':<10}{'completed':>11}{'rate [95% CI]':>24}"
+                 f"{'area RMSE m^2 [95% CI]':>28}{'avg area':>10}{'blind s':>9}")
+    for name, row in summ.items():
+        lo, hi = row["rate_ci95"]
+        ar = row["area_rmse_m2"]
+        lines.append(f"{name:<10}{row['completed']:>5}/{row['trials']:<5}"
+                     f"{row['rate'] * 100:>9.0f}% [{lo * 100:3.0f}, {hi * 100:3.0f}]%"
+                     f"{ar['mean']:>12.2f} [{ar['ci95'][0]:5.2f}, {ar['ci95'][1]:5.2f}]"
+                     f"{row['average_area_m2']['mean']:>10.2f}{row['blind_s']['mean']:>9.1f}")
+    pair = paired_summary(results)
+    if pair:
+        d = pair["area_rmse_diff_m2"]
+        lines.append(f"paired over {pair['pairs']} seeds: only-switch completed "
+                     f"{pair['only_switch_completed']}, only-noswitch completed "
+                     f"{pair['only_noswitch_completed']}; area RMSE switch - noswitch "
+                     f"{d['mean']:+.2f} [{d['ci95'][0]:+.2f}, {d['ci95'][1]:+.2f}] m^2")
+    return "\n".join(lines)
+
+
+SUMMARY_FIELDS = ("name", "seed", "switch", "completed", "why_not", "average_area_m2",
+                  "reference_area_m2", "area_rmse_m2", "area_std_m2", "distance_error_rms_m",
+                  "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
+                  "switches", "end_goal_distance_m", "acquired_s", "peak_bearing_deg",
+                  "p95_bearing_deg", "collisions", "wall_s")
+
+
+def write_samples_csv(result: TrialResult, path: Path) -> None:
+    """One row per control step: t, leader, and per blimp k: n, e, h, role, follows, valid,
+    estimated and true distance; then the formation area."""
+    c, order = result.columns, result.order
+    head = ["t_s", "leader"]
+    for s in order:
+        head += [f"n{s}_m", f"e{s}_m", f"h{s}_m", f"role{s}", f"follows{s}", f"valid{s}",
+                 f"est_d{s}_m", f"true_d{s}_m"]
+    head.append("area_m2")
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(head)
+        for i in range(len(c["t_s"])):
+            row = [f"{c['t_s'][i]:.3f}", int(c["leader"][i])]
+            for k in range(len(order)):
+                row += [f"{c['pos_m'][i, k, 0]:.4f}", f"{c['pos_m'][i, k, 1]:.4f}",
+                        f"{c['height_m'][i, k]:.4f}", int(c["roles"][i, k]),
+                        int(c["follows"][i, k]), int(bool(c["valid"][i, k])),
+                        f"{c['est_d_m'][i, k]:.4f}", f"{c['true_d_m'][i, k]:.4f}"]
+            row.append(f"{c['area_m2'][i]:.5f}")
+            w.writerow(row)
+
+
+def read_samples_csv(path: str | Path) -> metrics.Trajectory:
+    """The per-trial CSV back into a metrics.Trajectory (what `blimp-log metrics` can reuse)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    order = tuple(int(k[7:]) for k in rows[0] if k.startswith("follows"))
+    t = np.array([float(r["t_s"]) for r in rows])
+    pos = np.array([[[float(r[f"n{s}_m"]), float(r[f"e{s}_m"])] for s in order] for r in rows])
+    leader = np.array([int(r["leader"]) for r in rows])
+    follows = np.array([[int(r[f"follows{s}"]) for s in order] for r in rows])
+    valid = np.array([[r[f"valid{s}"] == "1" for s in order] for r in rows], dtype=bool)
+    true_d = np.array([[float(r[f"true_d{s}_m"]) for s in order] for r in rows])
+    return metrics.Trajectory(t, pos, leader, follows, valid, true_d, order)
+
+
+COLOURS = ("tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown")
+
+
+def plot_trial(result: TrialResult, path: Path) -> None:
+    """Top view like the paper's Figs. 7-8: each blimp's track, the course, the formation
+    triangle every few seconds, where the lead changed hands and where tracks were lost."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    c, order, cr = result.columns, result.order, result.course
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    pts = [cr.start_ne] + list(cr.waypoints_ne)
+    ax.plot([p[1] for p in pts], [p[0] for p in pts], "k--", lw=0.8, label="course")
+    for p, name in zip(pts, ("start", "waypoint j", "waypoint j+1", "goal"), strict=False):
+        ax.plot(p[1], p[0], "ks", ms=5)
+        ax.annotate(name, (p[1], p[0]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    pos, t = c["pos_m"], c["t_s"]
+    for k, s in enumerate(order):
+        col = COLOURS[k % len(COLOURS)]
+        ax.plot(pos[:, k, 1], pos[:, k, 0], color=col, lw=1.2, label=f"blimp {s}")
+        lead = c["leader"] == s
+        ax.plot(np.where(lead, pos[:, k, 1], np.nan), np.where(lead, pos[:, k, 0], np.nan),
+                color=col, lw=3.0, alpha=0.5)
+        lost = (c["follows"][:, k] != 0) & ~c["valid"][:, k]
+        ax.plot(pos[lost, k, 1], pos[lost, k, 0], "x", color=col, ms=3)
+    if len(order) >= 3:
+        for i in range(0, len(t), max(1, int(round(4.0 / max(np.median(np.diff(t)), 1e-3))))):
+            tri = pos[i, :3]
+            ax.fill(tri[:, 1], tri[:, 0], color="grey", alpha=0.12, lw=0)
+    for tc, old, new in metrics.leader_changes(t, c["leader"]):
+        k = order.index(new)
+        i = int(np.searchsorted(t, tc))
+        ax.plot(pos[i, k, 1], pos[i, k, 0], "*", color="k", ms=11)
+        ax.annotate(f"{old}->{new}", (pos[i, k, 1], pos[i, k, 0]), textcoords="offset points",
+                    xytext=(5, -10), fontsize=8)
+    m = result.metrics
+    ax.set_title(f"{result.spec.name}: {'completed' if m['completed'] else 'not completed'}, "
+                 f"area {m['average_area_m2']:.2f} m^2, RMSE {m['area_rmse_m2']:.2f} m^2",
+                 fontsize=10)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal")
+    ax.set_xlim(0, 8)
+    ax.set_ylim(0, 12)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(results: list[TrialResult], out: Path, plots: int = 3) -> None:
+    """trials.csv, summary.json, per trial <name>.csv / <name>.json, and the first `plots`
+    trials of each condition as <name>.png (-1: all)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=SUMMARY_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for r in results:
+            w.writerow(r.summary())
+    (out / "summary.json").write_text(json.dumps(
+        {"conditions": condition_summary(results), "paired": paired_summary(results),
+         "variant": asdict(results[0].spec.variant) if results else None,
+         "tolerances": {"dropout_s": metrics.DROPOUT_TOLERANCE_S,
+                        "reacquire_s": metrics.REACQUIRE_S, "acquire_s": metrics.ACQUIRE_S,
+                        "goal_radius_m": metrics.GOAL_RADIUS_M,
+                        "before_turn_s": metrics.BEFORE_TURN_S}},
+        indent=2, default=float) + "\n")
+    plotted = {True: 0, False: 0}
+    for r in results:
+        (out / f"{r.spec.name}.json").write_text(json.dumps(
+            {**r.summary(), "swarm_log": r.swarm_log}, indent=2, default=float) + "\n")
+        write_samples_csv(r, out / f"{r.spec.name}.csv")
+        if plots < 0 or plotted[r.spec.switch] < plots:
+            plot_trial(r, out / f"{r.spec.name}.png")
+            plotted[r.spec.switch] += 1
+
+
+# ---- command line -------------------------------------------------------------------------------
+
+def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
+    ap.add_argument("--trials", type=int, default=20, help="trials per condition")
+    ap.add_argument("--switch", choices=("on", "off", "both"), default="both")
+    ap.add_argument("--seed", type=int, default=1, help="first seed (trial k uses seed + k)")
+    ap.add_argument("--out", default="build/experiment", help="output folder")
+    ap.add_argument("--jobs", type=int, default=0, help="local processes (default: every core)")
+    ap.add_argument("--cluster", default=None,
+                    help="a Dask scheduler address (tcp://host:8786): run the trials there")
+    ap.add_argument("--plots", type=int, default=3, help="PNG plots per condition (-1: all)")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="DIR",
+                    help="run nothing: summarise the trials of these output folders into --out")
+    d = Variant()
+    ap.add_argument("--turn-deg", type=float, default=d.turn_deg)
+    ap.add_argument("--turns", choices=TURNS, default=d.turns,
+                    help="turn directions at waypoints j and j+1")
+    ap.add_argument("--followers", type=int, default=d.followers)
+    ap.add_argument("--hfov-deg", type=float, default=d.hfov_deg)
+    ap.add_argument("--radio", default=d.radio)
+    ap.add_argument("--livery", choices=("tinted", "band"), default=d.livery)
+    ap.add_argument("--legs", type=float, nargs=3, default=list(d.legs_m),
+                    metavar=("START_J", "J_J1", "J1_GOAL"))
+    ap.add_argument("--cruise", type=float, default=d.cruise)
+    ap.add_argument("--reaction-delay", type=float, default=d.reaction_delay_s)
+    ap.add_argument("--turn-slowdown", type=float, default=d.turn_slowdown_rad,
+                    help="rad of heading error at which the pilot's forward stick reaches 0")
+    ap.add_argument("--arrive-radius", type=float, default=d.arrive_radius_m,
+                    help="m: the pilot (and the metrics) count a waypoint reached within this")
+    return ap
+
+
+def variant_from(args) -> Variant:
+    return Variant(turn_deg=args.turn_deg, turns=args.turns, followers=args.followers,
+                   hfov_deg=args.hfov_deg, radio=args.radio, livery=args.livery,
+                   legs_m=tuple(args.legs), cruise=args.cruise,
+                   reaction_delay_s=args.reaction_delay, turn_slowdown_rad=args.turn_slowdown,
+                   arrive_radius_m=args.arrive_radius)
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    args = build_parser().parse_args(None if argv is None else list(argv))
+    if args.merge:
+        summ = merge(args.merge, Path(args.out))
+        for name, row in summ["conditions"].items():
+            lo, hi = row["rate_ci95"]
+            ar = row["area_rmse_m2"]
+            print(f"{name:<10}{row['completed']:>5}/{row['trials']:<5}{row['rate'] * 100:>6.0f}% "
+                  f"[{lo * 100:3.0f}, {hi * 100:3.0f}]%  area RMSE {ar['mean']:.2f} "
+                  f"[{ar['ci95'][0]:.2f}, {ar['ci95'][1]:.2f}] m^2")
+        return 0
+    v = variant_from(args)
+    if args.trials < 1 or not 1 <= v.followers <= 11:
+        print("blimp-sitl experiment: --trials >= 1 and --followers in 1..11", file=sys.stderr)
+        return 2
+    try:
+        course(v)
+    except ValueError as exc:
+        print(f"blimp-sitl experiment: {exc}", file=sys.stderr)
+        return 2
+    specs = specs_for(args.trials, args.seed, args.switch, v)
+    where = (f"cluster {args.cluster}" if args.cluster
+             else f"{args.jobs or os.cpu_count()} processes")
+    print(f"blimp-sitl experiment: {len(specs)} trials ({v.label()}), {where}", file=sys.stderr)
+    wall0 = time.monotonic()
+    results = run_many(specs, jobs=args.jobs or None, cluster=args.cluster)
+    wall = time.monotonic() - wall0
+    out = Path(args.out)
+    write_outputs(results, out, args.plots)
+    print(table(results))
+    print(f"{len(results)} trials in {wall:.0f} s wall ({len(results) / wall * 60:.1f} "
+          f"trials/min); results in {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""Every metric of sitl/metrics.py against values computed by hand on a small recorded trajectory
+(data/small_trial.csv, in the per-trial CSV format the experiment writes): three blimps at 1 Hz,
+the leader flying north 1 m/s, two followers 2 m behind it at +-w east, so the triangle's area is
+2 w. The hand computation is written beside each assertion."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl import metrics
+from sitl.experiment import read_samples_csv
+
+DATA = Path(__file__).parent / "data" / "small_trial.csv"
+WAYPOINTS = [(5.0, 0.0), (7.0, 0.0), (9.0, 0.0)]   # j, j+1, goal
+
+
+@pytest.fixture
+def traj() -> metrics.Trajectory:
+    return read_samples_csv(DATA)
+
+
+def test_csv_reads_back_the_recorded_columns(traj):
+    assert traj.order == (1, 2, 3)
+    assert traj.t_s.tolist() == [float(t) for t in range(10)]
+    assert traj.pos_m.shape == (10, 3, 2)
+    assert traj.valid[:, 1].tolist() == [True] * 3 + [False] * 2 + [True] * 5   # blimp 2 at t=3,4
+    assert traj.valid[:, 2].tolist() == [True] * 6 + [False] + [True] * 3       # blimp 3 at t=6
+
+
+def test_triangle_area_is_half_the_cross_product():
+    # (0,0), (2,0), (0,3): a right triangle with legs 2 and 3 -> 3 m^2, either orientation
+    a, b, c = np.array([0.0, 0.0]), np.array([2.0, 0.0]), np.array([0.0, 3.0])
+    assert metrics.triangle_area(a, b, c) == pytest.approx(3.0)
+    assert metrics.triangle_area(a, c, b) == pytest.approx(3.0)
+
+
+def test_formation_area_follows_the_width(traj):
+    # area = 0.5 * base (2 w) * height (2 m) = 2 w: w = 0.5 except t=5 (1.0) and t=6 (0.75)
+    expected = [1.0] * 5 + [2.0, 1.5] + [1.0] * 3
+    assert metrics.formation_area(traj.pos_m) == pytest.approx(expected)
+
+
+def test_formation_area_of_more_blimps_averages_consecutive_triangles():
+    # 4 blimps: triangles (1,2,3) of area 1 and (2,3,4) of area 3 -> mean 2
+    pos = np.array([[[0, 0], [2, 0], [0, 1], [2, 3]]], dtype=float)
+    assert metrics.triangle_area(pos[0, 1], pos[0, 2], pos[0, 3]) == pytest.approx(3.0)
+    assert metrics.formation_area(pos) == pytest.approx([2.0])
+    assert math.isnan(metrics.formation_area(pos[:, :2])[0])   # two blimps: no triangle
+
+
+def test_waypoint_times_are_first_arrivals_in_order(traj):
+    # leader at (t, 0): within 0.6 m of (5,0) first at t=5, of (7,0) at 7, of (9,0) at 9
+    assert metrics.waypoint_times(traj.t_s, traj.pos_m, traj.leader, traj.order,
+                                  WAYPOINTS) == [5.0, 7.0, 9.0]
+    # a waypoint never reached: it and every later one are NaN
+    far = metrics.waypoint_times(traj.t_s, traj.pos_m, traj.leader, traj.order,
+                                 [(5.0, 0.0), (5.0, 3.0), (9.0, 0.0)])
+    assert far[0] == 5.0 and math.isnan(far[1]) and math.isnan(far[2])
+
+
+def test_every_metric_matches_the_hand_computation(traj):
+    m = metrics.evaluate(traj, WAYPOINTS, d_setpoint_m=1.5, before_s=3.0)
+    # window: t >= t_j - 3 = 2 -> 8 samples, areas [1, 1, 1, 2, 1.5, 1, 1, 1]
+    # reference: mean area at t = 2, 3, 4 (before waypoint j) = 1.0
+    assert m.reference_area_m2 == pytest.approx(1.0)
+    assert m.average_area_m2 == pytest.approx(9.5 / 8)                 # 1.1875
+    # errors vs 1.0: [0, 0, 0, 1, 0.5, 0, 0, 0] -> sqrt(1.25 / 8)
+    assert m.area_rmse_m2 == pytest.approx(math.sqrt(1.25 / 8))        # 0.3953
+    # vs the window mean 1.1875: six of -0.1875, one 0.8125, one 0.3125
+    assert m.area_std_m2 == pytest.approx(
+        math.sqrt((6 * 0.1875**2 + 0.8125**2 + 0.3125**2) / 8))       # 0.3480
+    # true distances: blimp 2 at 2.0 (error 0.5), blimp 3 at 1.5 (error 0), 8 samples each
+    assert m.distance_error_rms_m == pytest.approx(math.sqrt(8 * 0.25 / 16))
+    assert m.distance_error_mean_m == pytest.approx(0.25)
+    # blind: blimp 2 at t=3,4 (2 s) + blimp 3 at t=6 (1 s); longest gap 3 -> 5 = 2 s
+    assert m.blind_s == pytest.approx(3.0)
+    assert m.longest_gap_s == pytest.approx(2.0)
+    assert m.longest_reacquire_s == 0.0 and m.switches == 0
+    assert m.acquired_s == 0.0
+    assert list(m.waypoint_s) == [5.0, 7.0, 9.0]
+    # end: followers at (7, +-0.5), goal (9, 0): sqrt(4 + 0.25)
+    assert m.end_goal_distance_m == pytest.approx(math.sqrt(4.25))
+    assert m.completed and m.why_not == ""
+
+
+def test_a_dropout_longer_than_the_tolerance_breaks_completion(traj):
+    # the same 2 s gap of blimp 2 against a 1.5 s tolerance
+    m = metrics.evaluate(traj, WAYPOINTS, 1.5, dropout_tolerance_s=1.5, before_s=3.0)
+    assert not m.completed
+    assert m.why_not.startswith("blimp 2 lost its leader for 2.0 s at 3.0 s")
+
+
+def test_a_blimp_far_from_the_goal_breaks_completion(traj):
+    m = metrics.evaluate(traj, WAYPOINTS, 1.5, goal_radius_m=2.0, before_s=3.0)
+    assert not m.completed and "from the goal" in m.why_not
+
+
+def _switched(traj: metrics.Trajectory) -> metrics.Trajectory:
+    """From t=5 blimp 3 leads; blimps 1 and 2 follow it; blimp 2 has no track of it at
+    t=5..8 (a re-acquisition of 4 s, ending at t=9); its earlier gap is removed."""
+    leader = traj.leader.copy()
+    follows = traj.follows.copy()
+    valid = traj.valid.copy()
+    leader[5:] = 3
+    follows[5:] = [3, 3, 0]
+    valid[3:5, 1] = True
+    valid[5:9, 1] = False
+    return replace(traj, leader=leader, follows=follows, valid=valid)
+
+
+def test_a_search_after_a_leader_change_is_a_reacquisition(traj):
+    sw = _switched(traj)
+    assert metrics.leader_changes(sw.t_s, sw.leader) == [(5.0, 1, 3)]
+    gaps = metrics.sight_gaps(sw)
+    # blimp 3 leads from t=5: its missing track at t=6 is no gap
+    assert gaps == [metrics.Gap(2, 5.0, 9.0, True)]
+    m = metrics.evaluate(sw, WAYPOINTS, 1.5, before_s=3.0)
+    assert m.switches == 1 and m.longest_reacquire_s == pytest.approx(4.0)
+    assert m.longest_gap_s == 0.0 and m.blind_s == pytest.approx(4.0)
+    # blimp 3 leads from t=5 at (t-2, 0.5 except 1.0 and 0.75 at t=5, 6): 0.5 m from (5, 0) at
+    # t=7 and from (7, 0) at t=9, never near (9, 0)
+    assert m.waypoint_s[:2] == (7.0, 9.0) and math.isnan(m.waypoint_s[2])
+    assert not m.completed and m.why_not == "the leader did not reach the goal"
+    m3 = metrics.evaluate(sw, WAYPOINTS, 1.5, reacquire_s=3.0, before_s=3.0)
+    assert m3.why_not.startswith("blimp 2 took 4.0 s to find its new leader")
+
+
+def test_a_formation_that_never_forms_is_not_completed(traj):
+    never = replace(traj, valid=np.zeros_like(traj.valid))
+    m = metrics.evaluate(never, WAYPOINTS, 1.5)
+    assert math.isnan(m.acquired_s) and not m.completed
+    assert m.why_not.startswith("the formation did not hold every track")
+
+
+@pytest.mark.parametrize("k, n, lo, hi", [
+    (3, 3, 0.4385, 1.0),        # the paper's 3/3
+    (1, 3, 0.0615, 0.7923),     # the paper's 1/3
+    (0, 10, 0.0, 0.2775),
+    (10, 20, 0.2993, 0.7007),
+])
+def test_wilson_interval_matches_tabulated_values(k, n, lo, hi):
+    a, b = metrics.wilson_interval(k, n)
+    assert a == pytest.approx(lo, abs=1e-4) and b == pytest.approx(hi, abs=1e-4)
+
+
+def test_mean_interval_uses_student_t():
+    # mean 2, sd 1, n 3: half width t(0.975, 2) / sqrt(3) = 4.303 / 1.732
+    m, lo, hi = metrics.mean_interval([1.0, 2.0, 3.0, math.nan])
+    assert m == 2.0 and hi - m == pytest.approx(4.303 / math.sqrt(3))
+    assert metrics.mean_interval([5.0]) == (5.0, 5.0, 5.0)
+    assert all(math.isnan(x) for x in metrics.mean_interval([]))

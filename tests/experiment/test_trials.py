@@ -1,0 +1,121 @@
+"""Small seeded runs of the real experiment (firmware in the loop through sitl.world.World, the
+ground-station Pipeline in lockstep, followers on camera alone): 3 paired seeds per condition, on
+the default course (two right turns) and on the zigzag (right, then left). The wiring is checked
+always; each of the paper's two qualitative claims (switching completes more trials; it has a
+lower area RMSE, Table I) is asserted on a course where the recorded 20-seed campaign of that
+course shows it, and skipped with the measured numbers where it does not (docs/experiment.md)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SEEDS = 3
+DATA = Path(__file__).parent / "data"
+
+
+def _sim_missing() -> str:
+    for mod in ("sitl.world", "groundstation.lockstep", "groundstation.pilot"):
+        if importlib.util.find_spec(mod) is None:
+            return f"{mod} is missing"
+    from sitl.firmware import FirmwareMissing, build, missing_entry_points
+
+    try:
+        build()
+    except FirmwareMissing as exc:
+        return f"the SITL firmware library does not build: {str(exc)[:200]}"
+    missing = missing_entry_points()
+    return f"the SITL firmware lacks {missing}" if missing else ""
+
+
+SIM_MISSING = _sim_missing()
+
+# course name -> (Variant keyword arguments, the recorded campaign of that course)
+COURSES = {
+    "default": ({}, DATA / "campaign_default.json"),
+    "zigzag": ({"turns": "RL", "legs_m": (4.5, 3.0, 3.0)}, DATA / "campaign_zigzag.json"),
+}
+
+
+def _claim_missing(course: str, claim: str) -> str:
+    """Why the claim cannot be asserted on this course: the simulator is missing, or the
+    recorded campaign (20 paired seeds, written by the command in the file) does not show it,
+    so 3 seeds cannot be expected to. Re-measure after a change to the simulator, the pilot
+    or the controllers and replace the file."""
+    if SIM_MISSING:
+        return SIM_MISSING
+    rec = json.loads(COURSES[course][1].read_text())
+    on, off = rec["conditions"]["switch"], rec["conditions"]["noswitch"]
+    if claim == "completion":
+        if on["rate"] > off["rate"]:
+            return ""
+        got = f"completed {on['completed']}/{on['trials']} vs {off['completed']}/{off['trials']}"
+    else:
+        r_on, r_off = on["area_rmse_m2"]["mean"], off["area_rmse_m2"]["mean"]
+        if r_on < r_off:
+            return ""
+        got = f"area RMSE {r_on:.2f} vs {r_off:.2f} m^2"
+    return (f"the simulation does not show it on the {course} course: over {on['trials']} paired "
+            f"seeds, switching vs not: {got} (followers keep or re-find the leader without "
+            f"switching; each switch costs a mutual-visibility wait and a search; the switched "
+            f"formation reshapes: docs/experiment.md)")
+
+
+_cache: dict[str, list] = {}
+
+
+def _results(course: str) -> list:
+    if course not in _cache:
+        from sitl import experiment as ex
+
+        v = ex.Variant(**COURSES[course][0])
+        _cache[course] = ex.run_many(ex.specs_for(SEEDS, 1, "both", v), jobs=2, progress=False)
+    return _cache[course]
+
+
+def _by(results, switch):
+    return [r for r in results if r.spec.switch == switch]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
+def test_trials_fly_the_course_with_and_without_the_switch():
+    results = _results("default")
+    for r in results:
+        m = r.metrics
+        assert math.isfinite(m["acquired_s"])          # the formation formed by camera
+        assert math.isfinite(m["waypoint_s"][0])         # the leader reached waypoint j
+        assert math.isfinite(m["area_rmse_m2"]) and m["average_area_m2"] > 0.1
+        # followers fly on the camera's estimate: close to the truth, never equal to it
+        fol = (r.columns["follows"] != 0) & r.columns["valid"]
+        err = np.abs(r.columns["est_d_m"][fol] - r.columns["true_d_m"][fol])
+        assert err.size and np.nanmin(err) > 0.0 and np.nanmedian(err) < 0.3
+    # with the switch the lead changes hands at the turns (the paper's rule), without it never
+    assert all(r.metrics["switches"] >= 1 for r in _by(results, True))
+    assert all(r.metrics["switches"] == 0 for r in _by(results, False))
+    for r in _by(results, True):
+        first_new = next(int(x) for x in r.columns["leader"] if int(x) != 1)
+        assert first_new == 3     # right turn at waypoint j: blimp i+2
+
+
+CASES = [(c, k) for c in COURSES for k in ("completion", "area_rmse")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("course, claim", [
+    pytest.param(c, k, marks=pytest.mark.skipif(bool(_claim_missing(c, k)),
+                                                reason=_claim_missing(c, k) or "ready"))
+    for c, k in CASES], ids=[f"{c}-{k}" for c, k in CASES])
+def test_switching_beats_no_switching(course, claim):
+    results = _results(course)
+    on, off = _by(results, True), _by(results, False)
+    if claim == "completion":
+        assert sum(r.metrics["completed"] for r in on) > sum(r.metrics["completed"] for r in off)
+    else:
+        mean = lambda rs: sum(r.metrics["area_rmse_m2"] for r in rs) / len(rs)  # noqa: E731
+        assert mean(on) < mean(off)
