@@ -192,8 +192,8 @@ class An3155Device:
         if addr is None or self._region(addr, 4) is None:
             self._send(NACK)
             return
+        self.log.go_address = addr   # logged before the ACK, so a host that saw it can check
         self._send(ACK)
-        self.log.go_address = addr
         self._synced = False                      # the application runs: the bootloader is gone
 
     def _write(self) -> None:                     # AN3155 3.6

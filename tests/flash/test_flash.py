@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import struct
+import time
 
 import pytest
 import serial
@@ -124,6 +125,10 @@ def test_stm32loader_flashes_and_verifies_through_the_simulator(image):
             read = boot.read_memory_data(FLASH_BASE, len(image))
             stl.Stm32Bootloader.verify_data(read, image)
             boot.go(FLASH_BASE)
+            # the simulator serves the pty from its own thread: give it the time to take the Go
+            deadline = time.monotonic() + 10.0
+            while dev.log.go_address is None and time.monotonic() < deadline:
+                time.sleep(0.01)
         finally:
             port.close()
         assert bytes(dev.flash[:len(image)]) == image
