@@ -4,8 +4,9 @@
 #   make test    the whole test suite
 #   make setup   .venv + every Debian package the targets need (as root)
 #   make bench   every benchmark in bench/, one result line each
-#   make sitl    the firmware built for the host (shared library used by tests and the simulator)
+#   make sitl    the firmware built for the simulator board (the shared library blimp-sitl loads)
 #   make firmware  the cross build for the flight board
+#   make fuzz    every libFuzzer harness for FUZZ_SECONDS (default 60) each (docs/fuzzing.md)
 SHELL := /bin/bash
 BUILD := build
 VENV := .venv
@@ -14,15 +15,17 @@ SETUP := tools/setup.sh
 DIALECT_STAMP := $(BUILD)/mavlink/xml.sha256
 
 include firmware/firmware.mk
+include fuzz/fuzz.mk
+FUZZ_SECONDS ?= 60
 
-.PHONY: all setup venv test demo bench sitl firmware dialect clean help
+.PHONY: all setup venv test demo bench sitl firmware dialect fuzz clean help
 all: sitl
 
 help:
-	@sed -n '3,10p' Makefile
+	@sed -n 's/^#   //p' Makefile
 
 setup:
-	@$(SETUP) debs build cross bench qemu ui
+	@$(SETUP) debs build cross bench qemu fuzz ui
 	@$(SETUP) venv
 
 venv:
@@ -34,7 +37,7 @@ $(DIALECT_STAMP): mavlink_dialect/blimp.xml mavlink_dialect/__init__.py | venv
 dialect: venv $(DIALECT_STAMP)
 
 test: venv dialect
-	@$(SETUP) debs build cross bench qemu ui
+	@$(SETUP) debs build cross bench qemu fuzz ui
 	@$(MAKE) --no-print-directory fw-host fw-arm fw-stm32
 	@$(PY) -m pytest
 
@@ -50,6 +53,11 @@ sitl: venv dialect
 
 firmware: venv
 	@$(MAKE) --no-print-directory fw-stm32
+
+fuzz: venv dialect
+	@$(SETUP) debs build fuzz
+	@$(MAKE) --no-print-directory fuzz-build
+	@$(PY) fuzz/run.py --seconds $(FUZZ_SECONDS)
 
 clean:
 	rm -rf $(BUILD)

@@ -245,8 +245,7 @@ class _Reader:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(path + (key,), f"expected a number, got {value!r}")
         value = float(value)
-        if not math.isfinite(value) and not (math.isinf(value) and (lo, hi) == (-math.inf,
-                                                                                   math.inf)):
+        if not math.isfinite(value):   # no setting of a flying swarm may be NaN or infinite
             raise self.fail(path + (key,), f"must be finite, got {value}")
         if positive and value <= 0.0:
             raise self.fail(path + (key,), f"must be > 0, got {value}")
@@ -446,6 +445,9 @@ def load_swarm(path: str | Path) -> SwarmConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(str(path), None, "<file>", exc.strerror or str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), None, "<file>",
+                          f"not UTF-8 text (byte {exc.start}): a swarm file is TOML") from None
     return parse_swarm(text, str(path))
 
 

@@ -76,6 +76,32 @@ def xml_digest() -> str:
     return hashlib.sha256(XML_PATH.read_bytes()).hexdigest()
 
 
+# Connect-time compatibility check (docs/dialect.md "Compatibility"): the firmware reports these
+# 8 bytes in AUTOPILOT_VERSION.flight_custom_version (build/firmware/gen/dialect_checksum.h).
+CHECKSUM_LEN = 8
+
+
+def dialect_checksum() -> bytes:
+    """The first 8 bytes of the SHA-256 of blimp.xml: what a blimp built from this checkout
+    reports in AUTOPILOT_VERSION.flight_custom_version."""
+    return hashlib.sha256(XML_PATH.read_bytes()).digest()[:CHECKSUM_LEN]
+
+
+def dialect_mismatch(flight_custom_version, sysid: int | None = None) -> str | None:
+    """None when a blimp's AUTOPILOT_VERSION.flight_custom_version (bytes or the list pymavlink
+    decodes) names this dialect; else the message the ground station shows before refusing it."""
+    reported = bytes(flight_custom_version)[:CHECKSUM_LEN]
+    ours = dialect_checksum()
+    if reported == ours:
+        return None
+    who = f"blimp {sysid}" if sysid is not None else "the blimp"
+    built = "an unknown dialect" if not any(reported) else f"dialect {reported.hex()}"
+    return (f"{who} was built with {built}, this ground station speaks dialect {ours.hex()} "
+            f"({XML_PATH.name}): flash it with this checkout's firmware "
+            f"(make firmware, then blimp-flash write build/firmware/stm32f405/blimp.hex "
+            f"--port PORT)")
+
+
 def is_current() -> bool:
     stamp = build_dir() / "xml.sha256"
     return (stamp.exists() and stamp.read_text().strip() == xml_digest()

@@ -12,6 +12,7 @@ declare -A DEBS=(
   [cross]="gcc-arm-none-eabi libnewlib-arm-none-eabi"
   [bench]="valgrind"
   [qemu]="qemu-system-arm"
+  [fuzz]="clang libclang-rt-14-dev"
   [ui]="chromium fonts-dejavu-core"   # operator UI tests: Playwright drives Debian's chromium
 )
 

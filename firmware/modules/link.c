@@ -12,6 +12,7 @@
 #include "hal/storage.h"
 #include "hal/system.h"
 #include "commander.h"
+#include "dialect_checksum.h" /* generated: DIALECT_CHECKSUM_BYTES (firmware.mk) */
 #include "hil.h"
 #include "params.h"
 #include "vehicle.h"
@@ -245,13 +246,16 @@ static void send_telemetry(uint8_t port, int what)
 
 static void send_autopilot_version(uint8_t port)
 {
-    static const uint8_t custom[8] = {0};
+    static const uint8_t none[8] = {0};
+    /* flight_custom_version: the dialect this image was built with, checked by the ground station
+     * at connect time (docs/dialect.md "Compatibility"). */
+    static const uint8_t dialect[8] = DIALECT_CHECKSUM_BYTES;
     static const uint8_t uid2[18] = {0};
     uint64_t caps = MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
     mavlink_message_t msg;
     prepare_chan(port);
     mavlink_msg_autopilot_version_pack_chan(L.sysid, LINK_COMPID, link_chan(port), &msg, caps, LINK_FW_VERSION, 0, 0,
-                                            0, custom, custom, custom, 0, 0, 0, uid2);
+                                            0, dialect, none, none, 0, 0, 0, uid2);
     write_frame(port, &msg);
 }
 
@@ -614,7 +618,14 @@ static void receive(uint8_t port)
 
 /* ---- periodic work ---- */
 
-static uint32_t period_from_hz(float hz) { return hz > 0.0f ? (uint32_t)(1.0e6f / hz + 0.5f) : 0u; }
+/* [us] of a TEL_*_HZ rate; 0 turns the stream off. A rate near 0 Hz (TEL_*_HZ accepts any value in
+ * [0, max], 1e-45 too) saturates at about 66 minutes instead of overflowing the conversion. */
+static uint32_t period_from_hz(float hz)
+{
+    if (!(hz > 0.0f)) return 0u;
+    float us = 1.0e6f / hz + 0.5f;
+    return us < 4.0e9f ? (uint32_t)us : 4000000000u;
+}
 
 static void read_params(void)
 {

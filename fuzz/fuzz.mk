@@ -1,0 +1,35 @@
+# libFuzzer harnesses over the firmware's link (docs/fuzzing.md), included by the top-level Makefile
+# after firmware/firmware.mk. The real firmware (portable sources + boards/host) is compiled once
+# with clang under ASan + UBSan and libFuzzer's coverage, and linked into each harness:
+#   build/fuzz/link_raw      (a) raw bytes into both serial ports
+#   build/fuzz/link_frames   (b) valid frames from a custom mutator, unkeyed link
+#   build/fuzz/link_keyed    (c) the same on a keyed link, frames signed by the harness
+FUZZ_DIR := fuzz
+FUZZ_BUILD := $(BUILD)/fuzz
+FUZZ_CC := clang
+FUZZ_SAN := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
+FUZZ_CFLAGS := $(FW_WARN) -O1 -g $(FUZZ_SAN) -fsanitize=fuzzer-no-link $(FW_INCLUDES) -I$(FUZZ_DIR)
+FUZZ_FW_OBJS := $(patsubst %.c,$(FUZZ_BUILD)/obj/%.o,$(FW_HOST_SRCS))
+FUZZ_COMMON := $(FUZZ_BUILD)/obj/fuzz/fw_harness.o
+FUZZ_TARGETS := $(FUZZ_BUILD)/link_raw $(FUZZ_BUILD)/link_frames $(FUZZ_BUILD)/link_keyed
+
+$(FUZZ_BUILD)/obj/%.o: %.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h $(DIALECT_STAMP) $(FW_GENERATED)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -c -o $@ $<
+
+$(FUZZ_BUILD)/obj/fuzz/link_keyed.o: $(FUZZ_DIR)/link_frames.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h \
+                                     $(DIALECT_STAMP) $(FW_GENERATED)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -DFUZZ_KEYED=1 -c -o $@ $<
+
+$(FUZZ_TARGETS): $(FUZZ_BUILD)/%: $(FUZZ_BUILD)/obj/fuzz/%.o $(FUZZ_COMMON) $(FUZZ_FW_OBJS)
+	$(FUZZ_CC) $(FUZZ_SAN) -fsanitize=fuzzer -o $@ $^ -lm
+
+.PHONY: fuzz-build
+fuzz-build: dialect $(FUZZ_TARGETS)
+
+# For tests/fuzz (mutant builds of one firmware file against the objects above).
+.PHONY: fuzz-print-flags
+fuzz-print-flags:
+	@echo "CC=$(FUZZ_CC)"; echo "CFLAGS=$(FUZZ_CFLAGS)"; echo "LDFLAGS=$(FUZZ_SAN) -fsanitize=fuzzer"; \
+	  echo "OBJS=$(FUZZ_FW_OBJS)"

@@ -1,0 +1,1 @@
+"""Fuzzing of the firmware link (libFuzzer) and of the ground station's config parsing."""
