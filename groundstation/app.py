@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+import mavlink_dialect
 from groundstation.config import SwarmConfig
 from groundstation.control import (
     FollowerInputs,
@@ -106,6 +107,7 @@ class Pipeline:
         self.swarm = Swarm(cfg.order, cfg.initial_leader, f.search_timeout_s)
         self.assistant = SwitchAssistant(f.assistant_turn_rate_rad_s, hold_s=f.assistant_hold_s)
         self.status = {b.sysid: BlimpStatus(b.sysid) for b in cfg.blimps}
+        self.incompatible: dict[int, str] = {}   # sysid -> what to flash (docs/dialect.md)
         self.scale = stick_scale or StickScale(force_x_max_n=cfg.gains.force_x_max_n)
         self.last_command = OperatorCommand()
         self.now_s = 0.0
@@ -226,6 +228,8 @@ class Pipeline:
         """The swarm's alerts plus a lost camera (no frame for CAMERA_LOST_S: its blimp
         cannot see, so it searches) and a lost link (no telemetry for LINK_LOST_S)."""
         out = self.swarm.alerts()
+        for sysid, text in self.incompatible.items():
+            out.append(Alert(AlertKind.INCOMPATIBLE, sysid, text, 0.0))
         for sysid, st in self.status.items():
             if t_s >= CAMERA_LOST_S and (st.last_frame_s is None
                                          or t_s - st.last_frame_s > CAMERA_LOST_S):
@@ -320,19 +324,22 @@ class SessionLog:
     """`<dir>/session.tlog`: every MAVLink packet sent or received, each preceded by its time
     as a big-endian uint64 in microseconds since the Unix epoch (the .tlog format of
     MAVProxy/QGroundControl). `<dir>/frames.jsonl`: one line per camera frame with its times
-    and detections."""
+    and detections. The tlog is unbuffered and each record (stamp + packet) goes to the kernel in
+    one write, so a killed process (kill -9) leaves only whole records on disk."""
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.tlog_path = self.folder / "session.tlog"
         self.frames_path = self.folder / "frames.jsonl"
-        self._tlog = open(self.tlog_path, "ab")  # noqa: SIM115 - closed in close()
+        self._tlog = open(self.tlog_path, "ab", buffering=0)  # noqa: SIM115 - closed in close()
         self._frames = open(self.frames_path, "a", encoding="utf-8")  # noqa: SIM115
 
     def packet(self, data: bytes, unix_s: float | None = None) -> None:
         stamp = int((time.time() if unix_s is None else unix_s) * 1e6)
-        self._tlog.write(struct.pack(">Q", stamp) + data)
+        record = memoryview(struct.pack(">Q", stamp) + bytes(data))
+        while record:                  # a regular file takes it whole; loop on a short write
+            record = record[self._tlog.write(record):]
 
     def frame(self, observer: int, seq: int, t_s: float, captured_s: float,
               detections: list[Detection]) -> None:
@@ -384,6 +391,9 @@ class GroundStation:
         self._frame_seq = {s: 0 for s in self.cameras}
         self._setpoint_seq = {b.sysid: 0 for b in cfg.blimps}
         self._opening: set[int] = set()
+        # connect-time compatibility check (docs/dialect.md): sysid -> None (dialect matches)
+        # or the mismatch text; a blimp not known to match is never sent a setpoint or an arm
+        self.compat: dict[int, str | None] = {}
         self.stats = LoopStats()
         self.poses: dict[int, Pose] = {}   # ground truth for a scripted pilot, in simulation
         self.stop_event = asyncio.Event()
@@ -420,6 +430,8 @@ class GroundStation:
             kind = msg.get_type()  # the one string comparison, at the edge
             if kind == "BLIMP_STATE" and msg.get_srcSystem() == sysid:
                 self.pipeline.on_telemetry(sysid, telemetry_from_state(msg, now))
+            elif kind == "AUTOPILOT_VERSION" and msg.get_srcSystem() == sysid:
+                self.check_version(sysid, msg)
         except (AttributeError, TypeError, ValueError):
             self.stats.bad_messages += 1
 
@@ -460,6 +472,8 @@ class GroundStation:
                     next_role = now + 0.5
                 if now >= next_hb:
                     for sysid, link in self.links.items():
+                        if sysid not in self.compat:
+                            self.request_version(sysid)
                         link.send_heartbeat()
                         link.send_timesync(now)
                         link.send_ping(now)
@@ -481,9 +495,34 @@ class GroundStation:
         self.stats.control_steps += 1
         return setpoints
 
+    def request_version(self, sysid: int) -> None:
+        """Ask a blimp for AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE), repeated each second
+        until it answers."""
+        link = self.links.get(sysid)
+        if link is not None:
+            d = link.dialect
+            link.send(d.MAVLink_command_long_message(
+                sysid, 1, d.MAV_CMD_REQUEST_MESSAGE, 0,
+                float(d.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0, 0, 0, 0, 0, 0))
+
+    def check_version(self, sysid: int, msg: Any) -> str | None:
+        """Compare the blimp's dialect checksum with ours; a mismatch stops it being flown and
+        raises an alert that says what to flash. Returns the mismatch text or None."""
+        text = mavlink_dialect.dialect_mismatch(msg.flight_custom_version, sysid)
+        self.compat[sysid] = text
+        if text is None:
+            self.pipeline.incompatible.pop(sysid, None)
+        else:
+            self.pipeline.incompatible[sysid] = text
+        return text
+
+    def refused(self, sysid: int) -> bool:
+        """Not flown: no AUTOPILOT_VERSION yet, or one from another dialect."""
+        return sysid not in self.compat or self.compat[sysid] is not None
+
     def send_setpoint(self, sysid: int, sp: Setpoint, now: float) -> None:
         link = self.links.get(sysid)
-        if link is None:
+        if link is None or self.refused(sysid):
             return
         d = link.dialect
         self._setpoint_seq[sysid] = (self._setpoint_seq[sysid] + 1) & 0xFFFF
@@ -494,7 +533,7 @@ class GroundStation:
     def send_arm(self, sysid: int, arm: bool) -> None:
         """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM to one blimp."""
         link = self.links.get(sysid)
-        if link is not None:
+        if link is not None and not (arm and self.refused(sysid)):
             link.send(link.dialect.MAVLink_command_long_message(
                 sysid, 1, MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0))
 

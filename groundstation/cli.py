@@ -3,6 +3,8 @@
   blimp-gs fly --sitl N           fly a local `blimp-sitl run --blimps N` (no file)
   blimp-gs calibrate ...          focal length from frames of a blimp at a known distance (eq 1)
   blimp-gs demo                   blimp-sitl run + the ground station with the operator UI
+  blimp-gs keys new FILE          a fresh 32-byte swarm key (mode 0600; groundstation/keys.py)
+  blimp-gs keys install FILE --port URL   SETUP_SIGNING over a trusted (wired) link, verified
 """
 
 from __future__ import annotations
@@ -54,7 +56,47 @@ def _parser() -> argparse.ArgumentParser:
                      help="L0: the real size behind l_f (band: envelope diameter)")
     cal.add_argument("--frames", type=int, default=30, help="frames to use")
     cal.add_argument("--timeout", type=float, default=20.0, metavar="S")
+    keys = sub.add_parser("keys", help="swarm signing key: create, install on a blimp")
+    ksub = keys.add_subparsers(dest="keys_command", required=True)
+    knew = ksub.add_parser("new", help="write a fresh 32-byte key to FILE (mode 0600)")
+    knew.add_argument("file", metavar="FILE")
+    kins = ksub.add_parser("install", help="install FILE's key on a blimp over a trusted link")
+    kins.add_argument("file", metavar="FILE")
+    kins.add_argument("--port", required=True, metavar="URL",
+                      help="the blimp's wired port: /dev/ttyUSB0[,BAUD] (or any link URL while "
+                      "the blimp has no key yet)")
+    kins.add_argument("--sysid", type=int, default=None,
+                      help="the blimp's system id (default: from its heartbeat)")
+    kins.add_argument("--timeout", type=float, default=5.0, metavar="S")
     return p
+
+
+def _keys(args) -> int:
+    from groundstation import keys
+
+    if args.keys_command == "new":
+        try:
+            keys.new_key_file(args.file)
+        except FileExistsError:
+            print(f"blimp-gs keys new: {args.file} exists; not overwritten", file=sys.stderr)
+            return 1
+        print(f"wrote a new swarm key to {args.file} (mode 0600)")
+        return 0
+    from groundstation.link import open_transport
+
+    try:
+        key = keys.read_key_file(args.file)
+        transport = open_transport(args.port)
+    except (OSError, ValueError) as exc:
+        print(f"blimp-gs keys install: {exc}", file=sys.stderr)
+        return 2
+    try:
+        ok, text = keys.install_key(transport, key, args.sysid,
+                                    tries=max(1, int(args.timeout / 0.1)))
+    finally:
+        transport.close()
+    print(text, file=sys.stdout if ok else sys.stderr)
+    return 0 if ok else 1
 
 
 def _ui_args(p: argparse.ArgumentParser, default_on: bool = False) -> None:
@@ -192,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fly(args)
     if args.command == "demo":
         return _demo(args)
+    if args.command == "keys":
+        return _keys(args)
     return _calibrate(args)
 
 

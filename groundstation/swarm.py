@@ -32,6 +32,7 @@ class AlertKind(Enum):
     SWITCH_REFUSED = "switch_refused"       # a request naming no blimp of the swarm
     CAMERA_LOST = "camera_lost"             # no frame from a blimp's camera (it searches)
     LINK_LOST = "link_lost"                 # no telemetry from a blimp
+    INCOMPATIBLE = "incompatible"           # firmware built from another dialect: not flown
 
 
 @dataclass(frozen=True)

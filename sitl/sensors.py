@@ -36,6 +36,9 @@ class Altimeter:
         self.params = params
         self.rng = rng
         self.period_us = int(round(1e6 / params.rate_hz))
+        # fault hook (issue 10 fault tests): where finite, that blimp's altimeter is stuck and
+        # reports this range [m], valid, whatever the truth; NaN: working
+        self.stuck_range_m = np.full(n, np.nan)
 
     def true_range_m(self, af: Airframes) -> np.ndarray:
         """(N,) exact range along body +z from the sensor to the floor (inf if it looks up)."""
@@ -53,6 +56,9 @@ class Altimeter:
         sigma = p.noise_m + p.noise_per_m * np.clip(finite, 0.0, p.range_max_m)
         meas = finite + self.rng.normal(0.0, 1.0, af.n) * sigma
         valid = (finite >= p.range_min_m) & (finite <= p.range_max_m)
+        stuck = np.isfinite(self.stuck_range_m)
+        meas = np.where(stuck, self.stuck_range_m, meas)
+        valid = valid | stuck
         return np.where(valid, meas, 0.0), valid
 
 

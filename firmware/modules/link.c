@@ -31,6 +31,11 @@ _Static_assert((int)VEHICLE_MODE_FOLLOWER == (int)BLIMP_SETPOINT_MODE_FOLLOWER, 
 #define LINK_FW_VERSION 0x00010000u            /* 0.1.0, FIRMWARE_VERSION_TYPE_DEV */
 #define LINK_HEARTBEAT_PERIOD_US 1000000u
 #define LINK_PARAM_PERIOD_US 20000u            /* PARAM_VALUE pacing of a list: 50 per second */
+/* Answers to PARAM_REQUEST_READ / PARAM_SET (PARAM_VALUE, STATUSTEXT) per port: a token bucket, so
+ * that a flood of requests cannot crowd heartbeats and telemetry off a 57600-baud radio. A request
+ * without a token gets no answer; the parameter protocol's client retries. */
+#define LINK_REPLY_RATE_HZ 10.0f
+#define LINK_REPLY_BURST 5.0f
 #define LINK_RX_BUDGET 1024u                   /* bytes handled per port per iteration */
 #define LINK_PARAM_SAVE_DELAY_US 1000000u      /* save parameters this long after the last change */
 #define LINK_SAVE_RETRY_US 5000000u            /* after a failed save */
@@ -93,6 +98,8 @@ static struct {
     uint64_t refusal_text_us;
     bool refusal_text_sent;
     uint32_t drop_window_rx, drop_window_bad; /* for SYS_STATUS drop_rate_comm */
+    float reply_tokens[HAL_SERIAL_PORTS];     /* parameter answers that may go out now */
+    uint64_t reply_refill_us;
     link_stats_t stats;
 } L;
 
@@ -376,7 +383,7 @@ static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, boo
     if (!for_us(s.target_system, false)) return;
     if (L.keyed && !hal_serial_is_trusted(port) && !authenticated) {
         L.stats.signing_refused++;
-        refusal_text(port, "SETUP_SIGNING refused: sign it with the current key");
+        refusal_text(port, "SETUP_SIGNING refused: sign with the current key");
         return;
     }
     if (s.initial_timestamp >= LINK_TS_LIMIT) { /* would wrap the 48-bit signature timestamp */
@@ -484,6 +491,23 @@ static const char *set_refusal(param_set_result_t r)
     }
 }
 
+static void refill_replies(void)
+{
+    float dt_s = (float)(L.now_us - L.reply_refill_us) * 1e-6f;
+    L.reply_refill_us = L.now_us;
+    for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
+        float t = L.reply_tokens[p] + dt_s * LINK_REPLY_RATE_HZ;
+        L.reply_tokens[p] = t < LINK_REPLY_BURST ? t : LINK_REPLY_BURST;
+    }
+}
+
+static bool take_reply(uint8_t port)
+{
+    if (L.reply_tokens[port] < 1.0f) return false;
+    L.reply_tokens[port] -= 1.0f;
+    return true;
+}
+
 static void handle_param(uint8_t port, const mavlink_message_t *msg)
 {
     switch (msg->msgid) {
@@ -499,7 +523,7 @@ static void handle_param(uint8_t port, const mavlink_message_t *msg)
         mavlink_msg_param_request_read_decode(msg, &r);
         if (!for_us(r.target_system, true)) return;
         int id = r.param_index >= 0 ? (r.param_index < PARAM_COUNT ? r.param_index : -1) : param_find(r.param_id);
-        if (id >= 0) send_param_value(port, (param_id_t)id);
+        if (id >= 0 && take_reply(port)) send_param_value(port, (param_id_t)id);
         break;
     }
     default: { /* PARAM_SET */
@@ -514,18 +538,22 @@ static void handle_param(uint8_t port, const mavlink_message_t *msg)
         if (id < 0) {
             L.stats.param_sets_refused++;
             text3(text, sizeof text, "PARAM_SET: no parameter ", name, "");
-            send_statustext_port(port, MAV_SEVERITY_WARNING, text);
+            if (take_reply(port)) send_statustext_port(port, MAV_SEVERITY_WARNING, text);
             break;
         }
         param_set_result_t r = param_try_set((param_id_t)id, s.param_value);
         if (r == PARAM_SET_OK) {
             L.stats.param_sets_ok++;
-            for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) send_param_value(p, (param_id_t)id);
+            for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
+                if (take_reply(p)) send_param_value(p, (param_id_t)id);
+            }
         } else {
             L.stats.param_sets_refused++;
             text3(text, sizeof text, name, set_refusal(r), "");
-            send_statustext_port(port, MAV_SEVERITY_WARNING, text);
-            send_param_value(port, (param_id_t)id); /* the value in force, unchanged */
+            if (take_reply(port)) { /* the refusal, and the value in force, unchanged */
+                send_statustext_port(port, MAV_SEVERITY_WARNING, text);
+                send_param_value(port, (param_id_t)id);
+            }
         }
         break;
     }
@@ -573,7 +601,7 @@ static void rejected(uint8_t port, const mavlink_message_t *msg, uint8_t signing
         commander_count_rejected_setpoint();
     if (msg->msgid == MAVLINK_MSG_ID_SETUP_SIGNING && mavlink_msg_setup_signing_get_target_system(msg) == L.sysid) {
         L.stats.signing_refused++;
-        refusal_text(port, "SETUP_SIGNING refused: sign it with the current key");
+        refusal_text(port, "SETUP_SIGNING refused: sign with the current key");
     }
 }
 
@@ -720,6 +748,8 @@ void link_init(uint64_t now_us)
 {
     memset(&L, 0, sizeof L);
     L.now_us = now_us;
+    L.reply_refill_us = now_us;
+    for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) L.reply_tokens[p] = LINK_REPLY_BURST;
     L.sysid = (uint8_t)param_get_i(PARAM_SYSID);
     for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
         memset(mavlink_get_channel_status(link_chan(p)), 0, sizeof(mavlink_status_t));
@@ -732,7 +762,7 @@ void link_init(uint64_t now_us)
     L.ready = true;
     const char *text = params_load_text(params_load_result());
     if (text) link_statustext(MAV_SEVERITY_WARNING, text);
-    if (L.locked) link_statustext(MAV_SEVERITY_CRITICAL, "signing: key store corrupt, set the key over the wire");
+    if (L.locked) link_statustext(MAV_SEVERITY_CRITICAL, "signing: key store corrupt, set key over the wire");
 }
 
 void link_update(uint64_t now_us)
@@ -740,6 +770,7 @@ void link_update(uint64_t now_us)
     if (!L.ready) return;
     L.now_us = now_us;
     signing_tick();
+    refill_replies();
     for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) receive(p);
     signing_tick();
     save_params_when_settled();

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 import pytest
 
+import mavlink_dialect
 from groundstation.app import CameraReader, GroundStation, Pipeline
 from groundstation.cli import main
 from groundstation.config import Formation, sitl_config
@@ -143,6 +144,12 @@ class Endpoint:
             msg = self.d.MAVLink_blimp_state_message(
                 1, 0, 0, 0, 0, 0, 0.0, 1.1, 0, 0, [0, 0, 0, 0], 0, 0, 0, 0, 2, 1, 3, 100)
             self.sock.sendto(msg.pack(self.mav), self.peer)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            # the connect-time check (docs/dialect.md): a blimp of our dialect, else not flown
+            ver = self.d.MAVLink_autopilot_version_message(
+                0, 0x00010000, 0, 0, 0, list(mavlink_dialect.dialect_checksum()), [0] * 8,
+                [0] * 8, 0, 0, 0)
+            self.sock.sendto(ver.pack(self.mav), self.peer)
             self.mav.seq = (self.mav.seq + 1) % 256
 
 

@@ -1,0 +1,122 @@
+"""`blimp-gs keys` (issue 10; DESIGN.md contract 6): a swarm key file (64 hex digits, the
+swarm file's `signing_key_hex`, mode 0600) and its installation on a blimp with SETUP_SIGNING
+over a link the operator trusts (the wired serial port), checked by a signed request that the
+blimp must answer, signed, with the same key.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import mavlink_dialect  # noqa: E402
+
+KEY_BYTES = 32
+SIGNING_EPOCH_UNIX_S = 1420070400        # 2015-01-01, MAVLink signing timestamps count from it
+
+
+def new_key_file(path: str | Path) -> bytes:
+    """Create `path` (it must not exist) holding a fresh random key as 64 hex digits, readable
+    and writable by its owner only."""
+    key = secrets.token_bytes(KEY_BYTES)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        os.fchmod(fd, 0o600)             # whatever the umask
+        os.write(fd, (key.hex() + "\n").encode())
+    finally:
+        os.close(fd)
+    return key
+
+
+def read_key_file(path: str | Path) -> bytes:
+    text = Path(path).read_text(encoding="ascii").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != KEY_BYTES:
+        raise ValueError(f"{path}: expected {2 * KEY_BYTES} hex digits ({KEY_BYTES} bytes)")
+    return key
+
+
+def signing_timestamp(unix_s: float | None = None) -> int:
+    """Now in MAVLink signing units (10 us since 2015-01-01)."""
+    return int(((time.time() if unix_s is None else unix_s) - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+def install_key(transport: Any, key: bytes, sysid: int | None = None,
+                wait: Callable[[float], None] = time.sleep, tries: int = 50,
+                step_s: float = 0.1, timestamp: int | None = None) -> tuple[bool, str]:
+    """SETUP_SIGNING `key` on the blimp at the other end of `transport` (recv()/write() bytes,
+    as groundstation.link.open_transport gives), then prove it with `verify_key`. `sysid` None:
+    the first heartbeat's. `wait(step_s)` passes time between polls (a sleep; a simulator's
+    step in tests); at most `tries` polls per phase. Returns (ok, what happened)."""
+    d = mavlink_dialect.load()
+    ts = signing_timestamp() if timestamp is None else timestamp
+    if sysid is None:
+        rx = d.MAVLink(None)
+        rx.robust_parsing = True
+        hello = d.MAVLink(None, srcSystem=255, srcComponent=190)
+        for _ in range(tries):      # a GCS heartbeat first: a UDP peer learns where to answer
+            transport.write(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID,
+                                                        0, 0, 0, 3).pack(hello))
+            hello.seq = (hello.seq + 1) % 256
+            data = transport.recv(4096)
+            beats = [m for m in (rx.parse_buffer(bytes(data)) or [] if data else [])
+                     if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+            if beats:
+                sysid = beats[0].get_srcSystem()
+                break
+            wait(step_s)
+        else:
+            return False, "no heartbeat from a blimp on this port"
+    tx = d.MAVLink(None, srcSystem=255, srcComponent=190)
+    transport.write(d.MAVLink_setup_signing_message(sysid, 1, list(key), ts).pack(tx))
+    return verify_key(transport, key, sysid, wait, tries, step_s, ts + 1)
+
+
+def verify_key(transport: Any, key: bytes, sysid: int,
+               wait: Callable[[float], None] = time.sleep, tries: int = 50,
+               step_s: float = 0.1, timestamp: int | None = None) -> tuple[bool, str]:
+    """A COMMAND_LONG REQUEST_MESSAGE(AUTOPILOT_VERSION) signed with `key` must come back as a
+    COMMAND_ACK signed with `key` (pymavlink checks the signature; unsigned is not believed).
+    A refusal the blimp reports (STATUSTEXT) is quoted in the answer."""
+    d = mavlink_dialect.load()
+    tx = d.MAVLink(None, srcSystem=255, srcComponent=190)
+    tx.signing.secret_key = key
+    tx.signing.link_id = sysid & 0xFF
+    tx.signing.timestamp = signing_timestamp() if timestamp is None else timestamp
+    tx.signing.sign_outgoing = True
+    rx = d.MAVLink(None)
+    rx.robust_parsing = True
+    rx.signing.secret_key = key
+    rx.signing.allow_unsigned_callback = lambda _mav, _msgid: False
+    plain = d.MAVLink(None)               # reads the blimp's STATUSTEXT whatever its key
+    plain.robust_parsing = True
+    request = d.MAVLink_command_long_message(sysid, 1, d.MAV_CMD_REQUEST_MESSAGE, 0,
+                                             float(d.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
+                                             0, 0, 0, 0, 0, 0)
+    refusals: list[str] = []
+    for i in range(tries):
+        if i % 5 == 0:
+            transport.write(request.pack(tx))
+            tx.seq = (tx.seq + 1) % 256
+        wait(step_s)
+        data = transport.recv(4096)
+        if not data:
+            continue
+        refusals += [m.text for m in plain.parse_buffer(bytes(data)) or []
+                     if m.get_type() == "STATUSTEXT" and "refused" in m.text]
+        for m in rx.parse_buffer(bytes(data)) or []:
+            if (m.get_type() == "COMMAND_ACK" and m.command == d.MAV_CMD_REQUEST_MESSAGE
+                    and m.get_srcSystem() == sysid and m.get_signed()
+                    and m.result == d.MAV_RESULT_ACCEPTED):
+                return True, f"blimp {sysid}: key installed; a signed request was answered signed"
+    why = f" ({refusals[-1]})" if refusals else ""
+    return False, f"blimp {sysid}: no signed answer with this key{why}"
