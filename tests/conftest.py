@@ -7,7 +7,10 @@ is rebuilt only when its source or the generated headers change.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
+import random
+import socket
 import subprocess
 from pathlib import Path
 
@@ -54,3 +57,40 @@ def build_c(sources: list[Path], name: str, include: Path, extra_flags: list[str
         raise AssertionError(f"compiling {name} failed:\n{result.stderr}")
     stamp.write_text(digest.hexdigest())
     return exe
+
+
+def free_port_base(count: int) -> int:
+    """A port base with base+1..base+count free for both UDP and TCP on 127.0.0.1 (blimp k of a
+    `blimp-sitl run` uses base+k for MAVLink or video)."""
+    for _ in range(200):
+        base = random.randrange(20000, 60000)
+        socks = []
+        try:
+            for k in range(1, count + 1):
+                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+                    s = socket.socket(socket.AF_INET, kind)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port range")
+
+
+def sitl_missing(*modules: str) -> str:
+    """Why a simulator flight cannot run here ("" when it can): a module missing, or the SITL
+    firmware library not building or lacking entry points. For precise skipif reasons."""
+    for mod in modules:
+        if importlib.util.find_spec(mod) is None:
+            return f"{mod} is missing"
+    from sitl.firmware import FirmwareMissing, build, missing_entry_points
+
+    try:
+        build()
+    except FirmwareMissing as exc:
+        return f"the SITL firmware library does not build: {str(exc)[:200]}"
+    missing = missing_entry_points()
+    return f"the SITL firmware lacks {missing}" if missing else ""

@@ -7,7 +7,6 @@ course shows it, and skipped with the measured numbers where it does not (docs/e
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -15,25 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.conftest import sitl_missing
+
 SEEDS = 3
 DATA = Path(__file__).parent / "data"
 
 
-def _sim_missing() -> str:
-    for mod in ("sitl.world", "groundstation.lockstep", "groundstation.pilot"):
-        if importlib.util.find_spec(mod) is None:
-            return f"{mod} is missing"
-    from sitl.firmware import FirmwareMissing, build, missing_entry_points
-
-    try:
-        build()
-    except FirmwareMissing as exc:
-        return f"the SITL firmware library does not build: {str(exc)[:200]}"
-    missing = missing_entry_points()
-    return f"the SITL firmware lacks {missing}" if missing else ""
-
-
-SIM_MISSING = _sim_missing()
+SIM_MISSING = sitl_missing("sitl.world", "groundstation.lockstep", "groundstation.pilot")
 
 # course name -> (Variant keyword arguments, the recorded campaign of that course)
 COURSES = {

@@ -6,29 +6,15 @@ start outside its field of view and search), and the distance error RMS is under
 
 from __future__ import annotations
 
-import importlib.util
 import math
 
 import pytest
 
 from groundstation.config import sitl_config
 from groundstation.swarm import Role
+from tests.conftest import sitl_missing
 
-
-def _missing() -> str:
-    if importlib.util.find_spec("sitl.world") is None:
-        return "sitl.world (the simulator's World API) is missing"
-    from sitl.firmware import FirmwareMissing, build, missing_entry_points
-
-    try:
-        build()
-    except FirmwareMissing as exc:
-        return f"the SITL firmware library does not build: {str(exc)[:200]}"
-    missing = missing_entry_points()
-    return f"the SITL firmware lacks {missing}" if missing else ""
-
-
-MISSING = _missing()
+MISSING = sitl_missing("sitl.world")
 
 # A racetrack in the 12 m x 8 m room: straight legs joined by gentle, rounded turns.
 COURSE = [(9.0, 4.0), (10.0, 5.0), (9.0, 6.5), (4.0, 6.5), (3.0, 5.0), (4.0, 3.5), (9.0, 3.5)]

@@ -5,7 +5,6 @@ real Wi-Fi blimps (GroundStation with its Link and CameraReader, as `blimp-gs fl
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import subprocess
 import sys
 import time
@@ -14,24 +13,9 @@ import pytest
 
 from groundstation.config import sitl_config
 from groundstation.swarm import Role
+from tests.conftest import free_port_base, sitl_missing
 
-MAV_BASE, VIDEO_BASE = 24560, 18600  # away from a demo that may be running on the defaults
-
-
-def _missing() -> str:
-    if importlib.util.find_spec("sitl.cli") is None:
-        return "sitl.cli (blimp-sitl run) is missing"
-    from sitl.firmware import FirmwareMissing, build, missing_entry_points
-
-    try:
-        build()
-    except FirmwareMissing as exc:
-        return f"the SITL firmware library does not build: {str(exc)[:200]}"
-    missing = missing_entry_points()
-    return f"the SITL firmware lacks {missing}" if missing else ""
-
-
-MISSING = _missing()
+MISSING = sitl_missing("sitl.cli")
 
 
 @pytest.mark.slow
@@ -39,6 +23,7 @@ MISSING = _missing()
 def test_fly_sitl_over_udp_and_mjpeg(tmp_path):
     from groundstation.app import GroundStation
 
+    MAV_BASE, VIDEO_BASE = free_port_base(2), free_port_base(2)  # noqa: N806
     sim = subprocess.Popen(
         [sys.executable, "-m", "sitl", "run", "--blimps", "2", "--scenario", "line",
          "--livery", "tinted", "--duration", "30", "--mavlink-port-base", str(MAV_BASE),

@@ -6,9 +6,7 @@ OpenCV VideoCapture reads the MJPEG stream at 8600+k; Ctrl-C (SIGINT) shuts it d
 from __future__ import annotations
 
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -21,31 +19,15 @@ from .conftest import needs_firmware
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from tests.conftest import free_port_base
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_base(count: int, kind: int) -> int:
-    for _ in range(50):
-        base = random.randint(20000, 60000)
-        try:
-            socks = []
-            for k in range(1, count + 1):
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
 
 
 @needs_firmware
 def test_run_serves_mavlink_and_video_and_stops_on_ctrl_c():
-    mav_base = free_base(2, socket.SOCK_DGRAM)
-    video_base = free_base(2, socket.SOCK_STREAM)
+    mav_base = free_port_base(2)
+    video_base = free_port_base(2)
     proc = subprocess.Popen(
         [sys.executable, "-m", "sitl", "run", "--blimps", "2", "--seed", "3",
          "--mavlink-port-base", str(mav_base), "--video-port-base", str(video_base)],

@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -21,6 +19,8 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+
+from tests.conftest import free_port_base
 
 REPO = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
@@ -44,26 +44,6 @@ def wait_until(what: str, fn, timeout_s: float = 20.0, period_s: float = 0.1):
     pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what} (last: {last!r})")
 
 
-def _free_base(count: int) -> int:
-    """A port base with base+1..base+count free for UDP and TCP on 127.0.0.1."""
-    for _ in range(200):
-        base = random.randrange(20000, 60000)
-        socks = []
-        try:
-            for k in range(1, count + 1):
-                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
-                    s = socket.socket(socket.AF_INET, kind)
-                    socks.append(s)
-                    s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
-
-
 def parse_truth(path: Path) -> list[tuple[int, int, list[float]]]:
     """(time_us, sysid, values) of every `pose` row of the simulator's ground-truth CSV
     (values: x, y, z, roll, pitch, yaw, vn, ve, vd, p, q, r, rotor0..3)."""
@@ -84,7 +64,7 @@ class Swarm:
         self.tmp = tmp
         self.n = n
         self.truth = tmp / "truth.csv"
-        self.mav_base, self.video_base = _free_base(n), _free_base(n)
+        self.mav_base, self.video_base = free_port_base(n), free_port_base(n)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.sim_out = open(tmp / "sim.log", "w")  # noqa: SIM115
         self.gs_out = open(tmp / "gs.log", "w")  # noqa: SIM115
