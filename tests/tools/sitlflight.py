@@ -14,10 +14,10 @@ import struct
 import subprocess
 import sys
 import time
-from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tests.conftest import free_port_base
 from tests.tools.hostflight import param_default
 
 REPO = Path(__file__).resolve().parents[2]
@@ -32,29 +32,6 @@ def build_firmware() -> None:
     from sitl.firmware import build
 
     build()
-
-
-def free_port_base(count: int) -> int:
-    """A base b such that UDP ports b+1..b+count are free now (bound and released)."""
-    for _ in range(50):
-        with closing(socket.socket(socket.AF_INET, socket.SOCK_DGRAM)) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1] - 1
-        if base + count >= 65535:
-            continue
-        socks = []
-        try:
-            for k in range(1, count + 1):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError("no free UDP port range")
 
 
 class Sitl:
