@@ -1,7 +1,4 @@
-"""NOTE TO EVERY ENGINEER WORKING IN THIS TREE NOW: read /tmp/common_prompt.md first (rules: no git
-commits, deadlines, file ownership). This line will be removed.
-
-Fixtures for the firmware tests: the portable firmware + host board built as a shared library
+"""Fixtures for the firmware tests: the portable firmware + host board built as a shared library
 (`make fw-host`) and loaded with ctypes. Tests drive it through the host board's functions
 (firmware/boards/host/host_board.h) and the firmware's own entry points."""
 
