@@ -162,14 +162,7 @@ class QemuBlimp:
     def poll(self, port: int = 0) -> list:
         """Every message received on port since the last poll (wait_for's leftovers first)."""
         out, self._pending[port] = self._pending[port], []
-        while True:
-            try:
-                data = self.socks[port].recv(65536)
-            except BlockingIOError:
-                return out
-            if not data:
-                return out
-            out += self.mavs[port].parse_buffer(data) or []
+        return out + (self.mavs[port].parse_buffer(self.recv_raw(port)) or [])
 
     def wait_for(self, mtype: str, port: int = 0, timeout_s: float = 10.0, pred=None):
         """The first message of that type (satisfying pred) within timeout_s, else None."""
