@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import struct
+import sys
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -47,7 +48,12 @@ from groundstation.vision import BlimpDetector, Detection, targets_for
 
 TELEMETRY_STALE_S = 1.0
 CAMERA_LOST_S = 2.0
+CAMERA_FROZEN_S = 1.0     # byte-identical frames for longer than this: a frozen camera
+FROZEN_SAMPLE_STRIDE = 8  # frames are compared on every 8th row and column (1/64 of the pixels)
 LINK_LOST_S = 3.0
+REBOOT_BACKSTEP_MS = 500  # BLIMP_STATE.time_boot_ms going back by more: the blimp restarted
+REARM_TRY_S = 0.5         # after a reboot in flight: an arm command this often ...
+REARM_TIMEOUT_S = 10.0    # ... for at most this long
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 
@@ -65,13 +71,15 @@ class Telemetry:
     mode: int
     failsafe: int
     rotor: tuple[float, ...] = ()
+    time_boot_ms: int = -1              # [ms] since the firmware started; -1: unknown
 
 
 def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
     """A BLIMP_STATE message -> Telemetry (fields as in blimp.xml)."""
     return Telemetry(t_s, float(msg.height_m), float(msg.climb_rate_m_s), float(msg.roll_rad),
                      float(msg.pitch_rad), float(msg.yaw_rad), float(msg.yaw_rate_rad_s),
-                     bool(msg.armed), int(msg.mode), int(msg.failsafe), tuple(msg.rotor))
+                     bool(msg.armed), int(msg.mode), int(msg.failsafe), tuple(msg.rotor),
+                     int(msg.time_boot_ms))
 
 
 @dataclass
@@ -88,6 +96,10 @@ class BlimpStatus:
     bad_frames: int = 0
     last_frame_s: float | None = None
     setpoint: Setpoint | None = None
+    frame_sample: bytes | None = None   # sparse pixel sample of the last frame (frozen check)
+    frozen_since_s: float | None = None  # time of the image the frames keep repeating
+    search_height_m: float | None = None  # height held since the search began [m]
+    frozen_frames: int = 0
 
 
 class Pipeline:
@@ -108,6 +120,8 @@ class Pipeline:
         self.assistant = SwitchAssistant(f.assistant_turn_rate_rad_s, hold_s=f.assistant_hold_s)
         self.status = {b.sysid: BlimpStatus(b.sysid) for b in cfg.blimps}
         self.incompatible: dict[int, str] = {}   # sysid -> what to flash (docs/dialect.md)
+        self.link_problems: dict[int, str] = {}  # sysid -> why its link is down (Link.last_error)
+        self.reboots: dict[int, int] = {}        # sysid -> restarts seen in this session
         self.scale = stick_scale or StickScale(force_x_max_n=cfg.gains.force_x_max_n)
         self.last_command = OperatorCommand()
         self.now_s = 0.0
@@ -116,25 +130,57 @@ class Pipeline:
 
     def on_frame(self, observer: int, t_s: float, frame_bgr: np.ndarray | None) -> list[Detection]:
         """Detect every other blimp in observer's frame and update its tracks. A bad frame is
-        counted and treated as a frame that shows nothing."""
+        counted and treated as a frame that shows nothing; so is a repeated one (byte-identical
+        to the frame before it on a sparse sample: a live sensor's noise never repeats, so it
+        carries no new measurement and must not keep a track alive). None: the camera gave no
+        frame (the tracks age; no frame for CAMERA_LOST_S is an alert)."""
         st = self.status[observer]
-        try:
-            dets = self.detectors[observer].detect(frame_bgr) if frame_bgr is not None else []
-        except cv2.error:
-            dets = []
-            st.bad_frames += 1
+        dets: list[Detection] = []
+        if frame_bgr is not None and not self._repeated(st, t_s, frame_bgr):
+            try:
+                dets = self.detectors[observer].detect(frame_bgr)
+            except cv2.error:
+                st.bad_frames += 1
         tel = st.telemetry
         yaw_rate = tel.yaw_rate_rad_s if tel is not None and t_s - tel.t_s < TELEMETRY_STALE_S \
             else 0.0
         self.trackers[observer].update(t_s, dets, yaw_rate)
-        st.frames += 1
-        st.last_frame_s = t_s
+        if frame_bgr is not None:
+            st.frames += 1
+            st.last_frame_s = t_s
         st.last_detections = dets
         return dets
 
-    def on_telemetry(self, sysid: int, tel: Telemetry) -> None:
-        if sysid in self.status:
-            self.status[sysid].telemetry = tel
+    @staticmethod
+    def _repeated(st: BlimpStatus, t_s: float, frame: np.ndarray) -> bool:
+        """True when frame repeats the previous one (compared on every FROZEN_SAMPLE_STRIDE-th
+        row and column); keeps the start of the repetition in st.frozen_since_s."""
+        k = FROZEN_SAMPLE_STRIDE
+        sample = frame[::k, ::k].tobytes() if getattr(frame, "ndim", 0) >= 2 else None
+        if sample is not None and sample == st.frame_sample:
+            if st.frozen_since_s is None:
+                st.frozen_since_s = st.last_frame_s if st.last_frame_s is not None else t_s
+            st.frozen_frames += 1
+            return True
+        st.frame_sample = sample
+        st.frozen_since_s = None
+        return False
+
+    def on_telemetry(self, sysid: int, tel: Telemetry) -> bool:
+        """Keep a blimp's telemetry. Returns True when it shows a restart (time since boot
+        went back by more than REBOOT_BACKSTEP_MS): the blimp rejoins the swarm as a follower
+        (Swarm.rejoin; the lead passes on if it led) with fresh follower loops."""
+        if sysid not in self.status:
+            return False
+        st = self.status[sysid]
+        prev, st.telemetry = st.telemetry, tel
+        if (prev is None or prev.time_boot_ms < 0 or tel.time_boot_ms < 0
+                or tel.time_boot_ms + REBOOT_BACKSTEP_MS >= prev.time_boot_ms):
+            return False
+        self.reboots[sysid] = self.reboots.get(sysid, 0) + 1
+        st.follower, st.following, st.last_step_s = FollowerState(), 0, None
+        self.swarm.rejoin(sysid, tel.t_s, lambda o, g: self.has_track(o, g, tel.t_s))
+        return True
 
     def fresh_telemetry(self, sysid: int, t_s: float) -> Telemetry | None:
         tel = self.status[sysid].telemetry
@@ -191,7 +237,7 @@ class Pipeline:
         st.last_step_s = t_s
         tel = self.fresh_telemetry(sysid, t_s)
         if role is Role.LEADER:
-            st.following = 0
+            st.following, st.search_height_m = 0, None
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)
         est = self.estimate(sysid, target, t_s)
@@ -206,10 +252,18 @@ class Pipeline:
                                     leader_tel.height_m if leader_tel else None)
             st.follower, sp = follower_step(st.follower, self.cfg.gains, self.cfg.formation,
                                             sysid, inputs, dt, self.slot_bearing(sysid, target))
+            st.search_height_m = None
             return sp
         st.following = 0
-        return search_setpoint(sysid, self.cfg.gains, self.cfg.formation,
-                               tel.height_m if tel else None, st.last_bearing.get(target, 1.0))
+        # Search level with whom it follows (its telemetry), else at the height where the search
+        # began: a height target re-read from the altimeter every step holds nothing, and a
+        # searching blimp sank to the floor that way.
+        if st.search_height_m is None and tel is not None:
+            st.search_height_m = tel.height_m
+        target_tel = self.fresh_telemetry(target, t_s) if target in self.status else None
+        height = target_tel.height_m if target_tel is not None else st.search_height_m
+        return search_setpoint(sysid, self.cfg.gains, self.cfg.formation, height,
+                               st.last_bearing.get(target, 1.0))
 
     def slot_bearing(self, sysid: int, target: int) -> float:
         """psi_setpoint of eq (8) for this follower: 0 (the paper) when it is the only one of
@@ -226,7 +280,8 @@ class Pipeline:
 
     def alerts(self, t_s: float) -> list[Alert]:
         """The swarm's alerts plus a lost camera (no frame for CAMERA_LOST_S: its blimp
-        cannot see, so it searches) and a lost link (no telemetry for LINK_LOST_S)."""
+        cannot see, so it searches), a frozen one (the same image for over CAMERA_FROZEN_S:
+        it searches too) and a lost link (no telemetry for LINK_LOST_S)."""
         out = self.swarm.alerts()
         for sysid, text in self.incompatible.items():
             out.append(Alert(AlertKind.INCOMPATIBLE, sysid, text, 0.0))
@@ -236,11 +291,18 @@ class Pipeline:
                 since = st.last_frame_s if st.last_frame_s is not None else 0.0
                 out.append(Alert(AlertKind.CAMERA_LOST, sysid,
                                  f"blimp {sysid}: no camera frames", since))
+            elif (st.frozen_since_s is not None and st.last_frame_s is not None
+                  and st.last_frame_s - st.frozen_since_s > CAMERA_FROZEN_S):
+                out.append(Alert(AlertKind.CAMERA_FROZEN, sysid,
+                                 f"blimp {sysid}: camera frozen (the same image again and again)",
+                                 st.frozen_since_s))
             tel = st.telemetry
-            if t_s >= LINK_LOST_S and (tel is None or t_s - tel.t_s > LINK_LOST_S):
+            problem = self.link_problems.get(sysid)
+            if problem is not None or (t_s >= LINK_LOST_S and (tel is None
+                                                               or t_s - tel.t_s > LINK_LOST_S)):
                 since = tel.t_s if tel is not None else 0.0
-                out.append(Alert(AlertKind.LINK_LOST, sysid, f"blimp {sysid}: no telemetry",
-                                 since))
+                text = f"blimp {sysid}: no telemetry" + (f" ({problem})" if problem else "")
+                out.append(Alert(AlertKind.LINK_LOST, sysid, text, since))
         return out
 
     def operator_view(self, t_s: float, poses: dict[int, Pose] | None = None) -> OperatorView:
@@ -325,15 +387,18 @@ class SessionLog:
     as a big-endian uint64 in microseconds since the Unix epoch (the .tlog format of
     MAVProxy/QGroundControl). `<dir>/frames.jsonl`: one line per camera frame with its times
     and detections. The tlog is unbuffered and each record (stamp + packet) goes to the kernel in
-    one write, so a killed process (kill -9) leaves only whole records on disk."""
+    one write, so a killed process (kill -9) leaves only whole records on disk. Other file names
+    may be given (frames_name None: no frames file, as for a lockstep trial)."""
 
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, tlog_name: str = "session.tlog",
+                 frames_name: str | None = "frames.jsonl"):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.tlog_path = self.folder / "session.tlog"
-        self.frames_path = self.folder / "frames.jsonl"
+        self.tlog_path = self.folder / tlog_name
+        self.frames_path = self.folder / frames_name if frames_name else None
         self._tlog = open(self.tlog_path, "ab", buffering=0)  # noqa: SIM115 - closed in close()
-        self._frames = open(self.frames_path, "a", encoding="utf-8")  # noqa: SIM115
+        self._frames = (open(self.frames_path, "a", encoding="utf-8")  # noqa: SIM115
+                        if self.frames_path else None)
 
     def packet(self, data: bytes, unix_s: float | None = None) -> None:
         stamp = int((time.time() if unix_s is None else unix_s) * 1e6)
@@ -346,15 +411,18 @@ class SessionLog:
         line = {"observer": observer, "seq": seq, "t_s": round(t_s, 6),
                 "captured_s": round(captured_s, 6), "unix_s": round(time.time(), 6),
                 "detections": [asdict(d) for d in detections]}
-        self._frames.write(json.dumps(line) + "\n")
+        if self._frames is not None:
+            self._frames.write(json.dumps(line) + "\n")
 
     def flush(self) -> None:
         self._tlog.flush()
-        self._frames.flush()
+        if self._frames is not None:
+            self._frames.flush()
 
     def close(self) -> None:
         self._tlog.close()
-        self._frames.close()
+        if self._frames is not None:
+            self._frames.close()
 
 
 @dataclass
@@ -367,7 +435,83 @@ class LoopStats:
     errors: int = 0
 
 
-class GroundStation:
+MAV_COMP_ID_LOG = 155        # common.xml "Logging component": the estimate records' component
+RECORD_NAME_LEN = 10         # NAMED_VALUE_FLOAT / _INT name: char[10]
+
+
+class EstimateRecorder:
+    """What the pipeline estimated at one control step, as log-only MAVLink records (written to
+    the session log, never sent to a blimp), system gcs_sysid, component MAV_COMP_ID_LOG,
+    time_boot_ms = session time: NAMED_VALUE_INT "leader" (the leader's sysid, 0 for none), and
+    for every blimp that follows or searches for another: NAMED_VALUE_INT "v_<obs>_<tgt>" (1:
+    its camera track of tgt is valid, 0: not) and, while it has a track at all, NAMED_VALUE_FLOAT
+    "d_<obs>_<tgt>" [m] and "psi_<obs>_<tgt>" [rad] (eqs 1-3). A name over 10 characters (sysids
+    above 99) is not written."""
+
+    def __init__(self, dialect: Any, gcs_sysid: int):
+        self.dialect = dialect
+        self.mav = dialect.MAVLink(None, srcSystem=gcs_sysid, srcComponent=MAV_COMP_ID_LOG)
+
+    def _pack(self, msg: Any) -> bytes:
+        buf = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def packets(self, pipeline: Pipeline, t_s: float, time_ms: int) -> list[bytes]:
+        d, swarm, ms = self.dialect, pipeline.swarm, time_ms & 0xFFFFFFFF
+        out = [self._pack(d.MAVLink_named_value_int_message(ms, b"leader", swarm.leader))]
+        for obs in pipeline.cfg.order:
+            tgt = swarm.follows(obs)
+            if tgt == 0 or len(f"psi_{obs}_{tgt}") > RECORD_NAME_LEN:
+                continue
+            est = pipeline.estimate(obs, tgt, t_s)
+            valid = est is not None and est.valid
+            out.append(self._pack(d.MAVLink_named_value_int_message(
+                ms, f"v_{obs}_{tgt}".encode(), int(valid))))
+            if est is not None:
+                out.append(self._pack(d.MAVLink_named_value_float_message(
+                    ms, f"d_{obs}_{tgt}".encode(), est.distance_m)))
+                out.append(self._pack(d.MAVLink_named_value_float_message(
+                    ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)))
+        return out
+
+
+class DialectGate:
+    """The connect-time dialect check (docs/dialect.md), for a ground station that holds `links`
+    (sysid -> Link), `compat` (sysid -> None when the dialect matches, else the mismatch text)
+    and `pipeline`: a blimp not known to match is never sent a setpoint or an arm."""
+
+    links: dict
+    compat: dict[int, str | None]
+    pipeline: Pipeline
+
+    def request_version(self, sysid: int) -> None:
+        """Ask a blimp for AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE), repeated each second
+        until it answers."""
+        link = self.links.get(sysid)
+        if link is not None:
+            d = link.dialect
+            link.send(d.MAVLink_command_long_message(
+                sysid, 1, d.MAV_CMD_REQUEST_MESSAGE, 0,
+                float(d.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0, 0, 0, 0, 0, 0))
+
+    def check_version(self, sysid: int, msg: Any) -> str | None:
+        """Compare the blimp's dialect checksum with ours; a mismatch stops it being flown and
+        raises an alert that says what to flash. Returns the mismatch text or None."""
+        text = mavlink_dialect.dialect_mismatch(msg.flight_custom_version, sysid)
+        self.compat[sysid] = text
+        if text is None:
+            self.pipeline.incompatible.pop(sysid, None)
+        else:
+            self.pipeline.incompatible[sysid] = text
+        return text
+
+    def refused(self, sysid: int) -> bool:
+        """Not flown: no AUTOPILOT_VERSION yet, or one from another dialect."""
+        return sysid not in self.compat or self.compat[sysid] is not None
+
+
+class GroundStation(DialectGate):
     """The running ground station: links, cameras, the pipeline and the session log in one
     asyncio loop. `operator` is any OperatorSource (ManualInput for the UI by default)."""
 
@@ -382,6 +526,8 @@ class GroundStation:
         self.clock = clock
         self.t0 = clock()
         self.log = SessionLog(log_dir) if log_dir is not None else None
+        self.estimates = (EstimateRecorder(mavlink_dialect.load(), cfg.gcs_sysid)
+                          if self.log else None)
         on_bytes = self.log.packet if self.log else None
         self.links = links if links is not None else {
             b.sysid: Link(b.mavlink_url, b.sysid, cfg.gcs_sysid, cfg.signing_key,
@@ -391,6 +537,9 @@ class GroundStation:
         self._frame_seq = {s: 0 for s in self.cameras}
         self._setpoint_seq = {b.sysid: 0 for b in cfg.blimps}
         self._opening: set[int] = set()
+        self._link_said: dict[int, str | None] = {}  # the link trouble last told (note_link)
+        self.rearm: dict[int, tuple[float, float]] = {}  # rebooted blimp -> (since, last try)
+        self.events: list[str] = []        # what notify() told the operator, with times
         # connect-time compatibility check (docs/dialect.md): sysid -> None (dialect matches)
         # or the mismatch text; a blimp not known to match is never sent a setpoint or an arm
         self.compat: dict[int, str | None] = {}
@@ -413,23 +562,79 @@ class GroundStation:
                     asyncio.get_running_loop().create_task(self._reopen(sysid, link, now))
                 for msg in link.poll(now):
                     self._on_message(sysid, msg, now)
+                self.note_link(sysid, link)
             await asyncio.sleep(0.005)
 
     async def _reopen(self, sysid: int, link, now: float) -> None:
+        """Open a link in a thread (a serial open or TCP connect may block); a failure is told
+        (note_link) and retried after the link's retry_s. Link.open counts reconnections."""
         try:
             await asyncio.to_thread(link.open, now)
-            link.stats.reconnects += 1
         except Exception:  # noqa: BLE001 - a dead link is retried, never fatal
             link.stats.connected = False
         finally:
             self._opening.discard(sysid)
+            self.note_link(sysid, link)
+
+    def notify(self, text: str) -> None:
+        """A line for the operator: stderr (the console of `blimp-gs fly`) and self.events."""
+        self.events.append(f"{self.now():.2f} {text}")
+        print(f"blimp-gs: {text}", file=sys.stderr, flush=True)
+
+    def note_link(self, sysid: int, link) -> None:
+        """Tell the operator once when a link's trouble changes (Link.last_error: a serial port
+        that went away or cannot be opened) and when it works again; the LINK_LOST alert
+        carries the reason meanwhile."""
+        problem = getattr(link, "last_error", None)
+        if problem == self._link_said.get(sysid):
+            return
+        self._link_said[sysid] = problem
+        if problem is None:
+            self.pipeline.link_problems.pop(sysid, None)
+            self.notify(f"blimp {sysid}: link {link.url} open again")
+        else:
+            self.pipeline.link_problems[sysid] = problem
+            self.notify(f"blimp {sysid}: {problem}; retrying every {link.retry_s:g} s")
+
+    def _rebooted(self, sysid: int, was_armed: bool, now: float) -> None:
+        """A blimp restarted in flight (Pipeline.on_telemetry has already put it back in the
+        swarm as a follower): tell the operator, check its firmware again (a restart may be a
+        new image) and, if it was armed, re-arm it (REARM_TRY_S, for REARM_TIMEOUT_S)."""
+        self.compat.pop(sysid, None)
+        self.request_version(sysid)
+        swarm = self.pipeline.swarm
+        lead = f"; blimp {swarm.leader} leads" if swarm.leader != sysid else ""
+        self.notify(f"blimp {sysid} rebooted in flight (time since boot went back){lead}; "
+                    + ("re-arming it" if was_armed else "it was not armed: left disarmed"))
+        if was_armed:
+            self.rearm[sysid] = (now, -1e9)
+
+    def _rearm_step(self, sysid: int, tel: Telemetry, now: float) -> None:
+        since, tried = self.rearm[sysid]
+        if tel.armed:
+            del self.rearm[sysid]
+            self.notify(f"blimp {sysid} re-armed {now - since:.1f} s after its reboot")
+        elif now - since > REARM_TIMEOUT_S:
+            del self.rearm[sysid]
+            self.notify(f"blimp {sysid} did not re-arm after its reboot: arm it by hand")
+        elif self.refused(sysid):
+            self.request_version(sysid)        # arms once its AUTOPILOT_VERSION matches
+        elif now - tried >= REARM_TRY_S:
+            self.rearm[sysid] = (since, now)
+            self.send_arm(sysid, True)
 
     def _on_message(self, sysid: int, msg: Any, now: float) -> None:
         self.stats.messages += 1
         try:
             kind = msg.get_type()  # the one string comparison, at the edge
             if kind == "BLIMP_STATE" and msg.get_srcSystem() == sysid:
-                self.pipeline.on_telemetry(sysid, telemetry_from_state(msg, now))
+                tel = telemetry_from_state(msg, now)
+                st = self.pipeline.status.get(sysid)
+                was_armed = bool(st and st.telemetry and st.telemetry.armed)
+                if self.pipeline.on_telemetry(sysid, tel):
+                    self._rebooted(sysid, was_armed, now)
+                if sysid in self.rearm:
+                    self._rearm_step(sysid, tel, now)
             elif kind == "AUTOPILOT_VERSION" and msg.get_srcSystem() == sysid:
                 self.check_version(sysid, msg)
         except (AttributeError, TypeError, ValueError):
@@ -492,33 +697,11 @@ class GroundStation:
         setpoints = self.pipeline.step(now, out)
         for sysid, sp in setpoints.items():
             self.send_setpoint(sysid, sp, now)
+        if self.log and self.estimates:        # every control step: eqs 1-3 estimates, leader
+            for packet in self.estimates.packets(self.pipeline, now, int(now * 1000)):
+                self.log.packet(packet)
         self.stats.control_steps += 1
         return setpoints
-
-    def request_version(self, sysid: int) -> None:
-        """Ask a blimp for AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE), repeated each second
-        until it answers."""
-        link = self.links.get(sysid)
-        if link is not None:
-            d = link.dialect
-            link.send(d.MAVLink_command_long_message(
-                sysid, 1, d.MAV_CMD_REQUEST_MESSAGE, 0,
-                float(d.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0, 0, 0, 0, 0, 0))
-
-    def check_version(self, sysid: int, msg: Any) -> str | None:
-        """Compare the blimp's dialect checksum with ours; a mismatch stops it being flown and
-        raises an alert that says what to flash. Returns the mismatch text or None."""
-        text = mavlink_dialect.dialect_mismatch(msg.flight_custom_version, sysid)
-        self.compat[sysid] = text
-        if text is None:
-            self.pipeline.incompatible.pop(sysid, None)
-        else:
-            self.pipeline.incompatible[sysid] = text
-        return text
-
-    def refused(self, sysid: int) -> bool:
-        """Not flown: no AUTOPILOT_VERSION yet, or one from another dialect."""
-        return sysid not in self.compat or self.compat[sysid] is not None
 
     def send_setpoint(self, sysid: int, sp: Setpoint, now: float) -> None:
         link = self.links.get(sysid)

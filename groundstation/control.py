@@ -143,11 +143,13 @@ def forward_feed_forward(gains: Gains, pitch_cmd_rad: float, v_cmd_m_s: float,
     return _clamp(force, -gains.force_x_max_n, gains.force_x_max_n)
 
 
-def search_setpoint(sysid: int, gains: Gains, formation: Formation, own_height_m: float | None,
+def search_setpoint(sysid: int, gains: Gains, formation: Formation, height_m: float | None,
                     direction: float) -> Setpoint:
     """SEARCHING: rotate in place (yaw torque toward where the target was last seen), no
-    forward force, level pitch, hold the current height."""
-    height = own_height_m if own_height_m is not None else formation.height_m
+    forward force, level pitch, hold height_m (the formation height when None). The caller
+    passes a fixed height (the target's, or where the search began), never the blimp's own
+    height re-read each step."""
+    height = height_m if height_m is not None else formation.height_m
     torque = math.copysign(gains.search_torque_nm, direction if direction != 0 else 1.0)
     return Setpoint(sysid, SetpointMode.FOLLOWER, torque_z_nm=torque, height_m=height).finite()
 

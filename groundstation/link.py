@@ -2,13 +2,17 @@
 pymavlink's transports (udpin:, udpout:, tcp:, serial device), our dialect's parser explicitly
 (no MAVLINK_DIALECT), signing when a key is configured, GCS heartbeat, link quality from
 sequence gaps, latency from round trips (TIMESYNC, or a COMMAND_LONG's ACK), reconnection after
-loss. Reads never block; opening a transport (TCP connect, serial open) is off the event loop.
+loss. Reads and writes never block; opening a transport (TCP connect, serial open) is off the
+event loop. A serial port that goes away (a USB adapter unplugged) closes the link with a reason
+(`last_error`) and is reopened every retry_s until it is back.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,17 +25,69 @@ import mavlink_dialect  # noqa: E402
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_MISSIONPLANNER = 190
 MAV_CMD_REQUEST_MESSAGE = 512
+QUALITY_WINDOW_S = 10.0   # LinkStats.quality: delivery ratio over this much of the past
+
+
+def serial_device(url: str) -> tuple[str, int] | None:
+    """(device, baud) when the URL names a serial device (/dev/ttyUSB0[,BAUD], COM3[,BAUD],
+    serial:/dev/ttyUSB0[,BAUD]); None for the network URLs (SCHEME:HOST:PORT)."""
+    rest = url[len("serial:"):] if url.startswith("serial:") else url
+    device, _, rate = rest.partition(",")
+    if ":" in device or not device:
+        return None
+    try:
+        return device, int(rate) if rate else 57600
+    except ValueError:
+        raise ValueError(f"{url}: baud rate {rate!r} is not a number") from None
+
+
+class SerialTransport:
+    """A serial device (USB-serial adapter, telemetry radio) with non-blocking byte I/O.
+    recv() returns what is waiting (b"" when nothing is); write() puts what the device takes now
+    and drops the rest, as a full UART FIFO would (a blocking write would stall the event loop
+    on a stuck device); both raise OSError once the device is gone (unplugged: pyserial reports
+    a read error or "readiness to read but no data"; a write gives EIO)."""
+
+    def __init__(self, device: str, baud: int):
+        import serial  # pyserial, as pymavlink uses it
+
+        self.device = device
+        self.baud = baud
+        try:
+            self.port = serial.Serial(device, baud, timeout=0, write_timeout=0, dsrdtr=False,
+                                      rtscts=False, xonxoff=False, exclusive=True)
+        except (ValueError, serial.SerialException) as exc:
+            code = exc.errno if isinstance(getattr(exc, "errno", None), int) else errno.ENODEV
+            why = os.strerror(code) if isinstance(getattr(exc, "errno", None), int) else str(exc)
+            raise OSError(code, f"cannot open serial port {device}: {why}") from exc
+        self.fd = self.port.fileno()
+        self.dropped_bytes = 0
+
+    def recv(self, n: int | None = None) -> bytes:
+        return self.port.read(n or 4096)
+
+    def write(self, buf: bytes) -> int:
+        data = bytes(buf)
+        try:
+            n = os.write(self.fd, data)
+        except BlockingIOError:
+            n = 0
+        self.dropped_bytes += len(data) - n
+        return n
+
+    def close(self) -> None:
+        self.port.close()
 
 
 def open_transport(url: str, gcs_sysid: int = 255) -> Any:
-    """pymavlink's transport for a URL (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT,
-    /dev/ttyUSB0[,BAUD]). Only its byte I/O is used; parsing is ours (the blimp dialect). May
-    block (TCP connect, serial open): call it in a thread."""
-    device, baud = url, 57600
-    if "," in url and not url.startswith(("udp", "tcp")):
-        device, rate = url.rsplit(",", 1)
-        baud = int(rate)
-    return mavutil.mavlink_connection(device, baud=baud, source_system=gcs_sysid,
+    """The byte transport for a URL: a SerialTransport for a serial device (/dev/ttyUSB0[,BAUD],
+    57600 by default), else pymavlink's (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT). Only
+    its byte I/O is used; parsing is ours (the blimp dialect). May block (TCP connect, serial
+    open): call it in a thread. Raises OSError (or ValueError for a malformed URL)."""
+    serial_dev = serial_device(url)
+    if serial_dev is not None:
+        return SerialTransport(*serial_dev)
+    return mavutil.mavlink_connection(url, source_system=gcs_sysid,
                                       source_component=MAV_COMP_ID_MISSIONPLANNER, input=False,
                                       retries=0, autoreconnect=False)
 
@@ -44,10 +100,12 @@ class LinkStats:
     tx_messages: int = 0
     rx_lost: int = 0              # messages missing by sequence number
     bad_packets: int = 0          # CRC or signature failures, garbage
-    quality: float = 0.0          # received / (received + lost), smoothed
+    quality: float = 0.0          # received / (received + lost) over QUALITY_WINDOW_S
     latency_s: float | None = None  # half the TIMESYNC round trip, smoothed
     last_rx_s: float | None = None
-    reconnects: int = 0
+    reconnects: int = 0           # successful opens after the first
+    open_failures: int = 0        # opens that failed (device missing, connection refused)
+    tx_failed: int = 0            # messages the transport did not take whole
 
 
 class Link:
@@ -58,6 +116,9 @@ class Link:
                  signing_key: bytes | None = None, loss_timeout_s: float = 3.0,
                  retry_s: float = 2.0, dialect=None, on_bytes=None):
         self.url = url
+        # the serial device named by the URL, else None (a bad baud rate fails at open())
+        self.device = url.removeprefix("serial:").partition(",")[0]
+        self.serial = ":" not in self.device and bool(self.device)
         self.datagrams = url.startswith(("udp", "udpin:", "udpout:", "udpbcast:"))
         self.target_sysid = target_sysid
         self.gcs_sysid = gcs_sysid
@@ -70,10 +131,14 @@ class Link:
         self.transport: Any = None
         self.stats = LinkStats()
         self._last_seq: dict[tuple[int, int], int] = {}
+        self._window: deque[tuple[float, int]] = deque()   # (time, lost before it) per message
+        self._window_lost = 0
         self._last_open_try: float | None = None
         self._timesync_sent: dict[int, float] = {}
         self._ping_sent: float | None = None
         self.opened_at_s: float | None = None
+        self.opens = 0
+        self.last_error: str | None = None   # why the link is down (shown to the operator)
 
     def _new_mav(self):
         mav = self.dialect.MAVLink(None, srcSystem=self.gcs_sysid,
@@ -92,12 +157,39 @@ class Link:
     # -- connection --------------------------------------------------------------------------
 
     def open(self, now_s: float) -> None:
-        """Open (or reopen) the transport. Blocking for TCP/serial: run it in a thread."""
+        """Open (or reopen) the transport. Blocking for TCP/serial: run it in a thread. On
+        failure last_error says why and the exception is raised (the caller retries)."""
         self._last_open_try = now_s
         self.close()
-        self.transport = open_transport(self.url, self.gcs_sysid)
+        try:
+            transport = open_transport(self.url, self.gcs_sysid)
+        except (OSError, ValueError) as exc:
+            self.stats.connected = False
+            self.stats.open_failures += 1
+            if isinstance(exc, OSError) and self.serial and exc.strerror:
+                self.last_error = exc.strerror     # "cannot open serial port ...: why"
+            elif isinstance(exc, ValueError):
+                self.last_error = f"cannot open: {exc}"
+            else:
+                self.last_error = f"cannot open {self.url}: {exc}"
+            raise
+        self._reset_parser()          # nothing of the old stream carries into the new one
+        self.transport = transport
         self.opened_at_s = now_s
         self.stats.connected = True
+        self.last_error = None
+        self.opens += 1
+        if self.opens > 1:
+            self.stats.reconnects += 1
+
+    def _lost(self, what: str, exc: Exception) -> None:
+        """The transport failed: close it and say why (the caller reopens after retry_s)."""
+        self.stats.connected = False
+        self.close()
+        if self.serial:
+            self.last_error = f"serial port {self.device} gone ({what}: {exc})"
+        else:
+            self.last_error = f"{self.url}: {what} failed: {exc}"
 
     def close(self) -> None:
         if self.transport is not None:
@@ -172,9 +264,12 @@ class Link:
                 lost = 0
         self._last_seq[key] = seq
         self.stats.rx_lost += lost
-        sample = 1.0 / (1.0 + lost)
-        q = self.stats.quality if self.stats.rx_messages > 1 else sample
-        self.stats.quality = q + 0.05 * (sample - q)
+        win = self._window
+        win.append((now_s, lost))
+        self._window_lost += lost
+        while win and win[0][0] < now_s - QUALITY_WINDOW_S:
+            self._window_lost -= win.popleft()[1]
+        self.stats.quality = len(win) / (len(win) + self._window_lost)
         kind = msg.get_type()
         sent = None
         if kind == "TIMESYNC" and msg.tc1 != 0:
@@ -195,9 +290,8 @@ class Link:
         for _ in range(max_reads):
             try:
                 data = self.transport.recv(4096)
-            except (OSError, ValueError, AttributeError):
-                self.stats.connected = False
-                self.close()
+            except (OSError, ValueError, AttributeError, TypeError) as exc:
+                self._lost("read", exc)
                 break
             if not data:
                 break
@@ -218,10 +312,12 @@ class Link:
         if self.transport is None:
             return None
         try:
-            self.transport.write(buf)
-        except (OSError, ValueError, AttributeError):
-            self.stats.connected = False
-            self.close()
+            n = self.transport.write(buf)
+        except (OSError, ValueError, AttributeError, TypeError) as exc:
+            self._lost("write", exc)
+            return None
+        if isinstance(n, int) and n < len(buf):   # a full device buffer (or a -1 from pymavlink)
+            self.stats.tx_failed += 1
             return None
         self.stats.tx_messages += 1
         return buf

@@ -31,8 +31,10 @@ class AlertKind(Enum):
     LOST_LEADER = "lost_leader"             # a search ran past its timeout
     SWITCH_REFUSED = "switch_refused"       # a request naming no blimp of the swarm
     CAMERA_LOST = "camera_lost"             # no frame from a blimp's camera (it searches)
+    CAMERA_FROZEN = "camera_frozen"         # the same image again and again (it searches)
     LINK_LOST = "link_lost"                 # no telemetry from a blimp
     INCOMPATIBLE = "incompatible"           # firmware built from another dialect: not flown
+    REBOOTED = "rebooted"                   # restarted in flight: re-armed, rejoining
 
 
 @dataclass(frozen=True)
@@ -200,6 +202,51 @@ class Swarm:
     def cancel_switch(self, t_s: float) -> str:
         return self._dispatch(Event.CANCEL, t_s, 0, None)
 
+    def rejoin(self, sysid: int, t_s: float, tracks: Tracks | None = None) -> int:
+        """A blimp restarted (rebooted in flight): it comes back as a follower that searches
+        for whom it follows, and the REBOOTED alert stands until it sees it. When it led, the
+        lead passes at once, since a switch cannot wait for the mutual visibility of a leader
+        that is not flying: to the next blimp in the swarm order with a valid track of it (it
+        flies in formation), else the next one; the others search for the new leader, as after
+        a switch. A pending switch to or from it is cancelled. Returns the leader now."""
+        if sysid not in self.s.order:
+            raise ValueError(f"blimp {sysid} is not in the swarm {self.s.order}")
+        old, order = self.s.leader, self.s.order
+        if self.s.phase is Phase.PENDING and (sysid == old or self.s.pending == sysid):
+            self._a_cancel(t_s, 0)
+            self.s.phase = Phase.STEADY
+        if sysid == old and len(order) > 1:
+            i = order.index(sysid)
+            after = [order[(i + k) % len(order)] for k in range(1, len(order))]
+            new = next((c for c in after if tracks is not None and tracks(c, sysid)), after[0])
+            self.s.leader = new
+            self.s.epoch = (self.s.epoch + 1) & 0xFFFF
+            self._clear(AlertKind.LEADER_SELECTION)
+            for other in order:
+                self._clear(AlertKind.LOST_LEADER, other)
+                if other == new:
+                    self.s.roles[other], self.s.follows[other] = Role.LEADER, 0
+                    self.s.search_since_s.pop(other, None)
+                else:
+                    self.s.roles[other], self.s.follows[other] = Role.SEARCHING, new
+                    self.s.search_since_s[other] = t_s
+            self.s.log.append(f"{t_s:.2f} leader {old} -> {new} (epoch {self.s.epoch}): "
+                              f"blimp {old} rebooted")
+            text = (f"blimp {sysid} rebooted in flight: blimp {new} leads now; blimp {sysid} "
+                    f"rejoins as a follower")
+        elif sysid != old:
+            self.s.roles[sysid] = Role.SEARCHING
+            self.s.search_since_s[sysid] = t_s
+            self._clear(AlertKind.LOST_LEADER, sysid)
+            text = f"blimp {sysid} rebooted in flight: rejoining as a follower"
+        else:
+            text = f"blimp {sysid} rebooted"
+        self._raise(AlertKind.REBOOTED, sysid, text, t_s)
+        self.s.log.append(f"{t_s:.2f} blimp {sysid} rebooted: searching for blimp "
+                          f"{self.s.follows[sysid]}" if sysid != self.s.leader
+                          else f"{t_s:.2f} blimp {sysid} rebooted")
+        return self.s.leader
+
     def tick(self, t_s: float, sees: Sees, tracks: Tracks | None = None) -> str:
         """Advance the switch (mutual visibility) and every non-leader's role."""
         action = self._dispatch(Event.TICK, t_s, 0, sees)
@@ -284,6 +331,7 @@ class Swarm:
             elif nxt is Role.FOLLOWER and role is Role.SEARCHING:
                 self.s.search_since_s.pop(sysid, None)
                 self._clear(AlertKind.LOST_LEADER, sysid)
+                self._clear(AlertKind.REBOOTED, sysid)
                 self.s.log.append(f"{t_s:.2f} blimp {sysid} sees blimp {target}: following")
             self.s.roles[sysid] = nxt
             if nxt is Role.SEARCHING:

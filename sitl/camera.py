@@ -5,6 +5,8 @@ the tangent cone), the colour band is its front-facing surface quads, drawn far 
 order) so nearer blimps occlude farther ones; then additive Gaussian image noise. The geometry of
 every (observer, target) pair is computed in one batch; only cv2 drawing calls are per pair.
 Pixel coordinates: pixel edges at integers, principal point (W/2, H/2), as paper eqs (1)-(3) use.
+Fault injection: a camera can be stopped (no new frames) or frozen (its last image, byte for
+byte, again and again); a faulted camera is not rendered, so the others' noise stays the same.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ _SHIFT = 4                      # cv2 sub-pixel bits for drawing
 _SCALE = float(1 << _SHIFT)
 _BAND_SEGMENTS = 48
 NOISE_MAX = 15                  # image noise is clipped to +-15 levels
+FAULTS = ("stop", "freeze")     # stop: no new frames; freeze: the last image again and again
 # camera = PERM @ body: camera x right = body y, y down = body z, z forward = body x.
 PERM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
@@ -55,6 +58,7 @@ class Cameras:
         self._floor_bgr = _safe(params.floor_bgr)
         self.frame_index = 0
         self.period_us = int(round(1e6 / params.fps))
+        self.faults: dict[int, str] = {}        # camera index -> "stop" | "freeze"
         a, b, _ = (ident.ENVELOPE_LENGTH_M / 2, ident.ENVELOPE_DIAMETER_M / 2,
                    ident.ENVELOPE_DIAMETER_M / 2)
         self.semi = np.array([a, b, b])
@@ -97,6 +101,20 @@ class Cameras:
                     lo, hi = NOISE_MAX + 15, 255 - NOISE_MAX - 15
                     self._markers[k] = (lo + img.astype(np.float32) * ((hi - lo) / 255.0)
                                         ).astype(np.uint8)
+
+    # ---- faults ----
+
+    def set_fault(self, index: int, mode: str | None) -> None:
+        """Camera `index` (0..N-1) stops ("stop"), freezes on its last image ("freeze") or works
+        again (None). A faulted camera's buffer is left as it is."""
+        if not 0 <= index < self.n:
+            raise ValueError(f"camera index must be in 0..{self.n - 1}, got {index}")
+        if mode is None:
+            self.faults.pop(index, None)
+        elif mode in FAULTS:
+            self.faults[index] = mode
+        else:
+            raise ValueError(f"unknown camera fault {mode!r}; known: {', '.join(FAULTS)} or None")
 
     # ---- geometry ----
 
@@ -237,7 +255,8 @@ class Cameras:
                     e = ell_i[m]
                     q = quads[m][facing[m]] if quads is not None else ()
                     draws[k].append((self.sysids[j], (e[0], e[1], e[2], e[3], angles[m]), q, m))
-        targets = range(self.n) if which is None else which
+        targets = [k for k in (range(self.n) if which is None else which)
+                   if k not in self.faults]
         pad = self._noise_pad
         picks = self.rng.integers(0, len(self._noise) * pad * pad, self.n).tolist()
         for k in targets:

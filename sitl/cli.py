@@ -1,19 +1,24 @@
 """`blimp-sitl run --blimps N [--seed S] [--scenario NAME] [--speedup X|max]`: a simulated swarm
 reached exactly like real Wi-Fi blimps (DESIGN.md contract 4): blimp k (MAVLink system id k)
 listens for a ground station on UDP 127.0.0.1:14560+k (any MAVLink client: send first, it answers
-to the sender) and serves its camera as MJPEG at http://127.0.0.1:8600+k/stream.mjpg. Prints the
-endpoints, runs until Ctrl-C (or --duration simulated seconds) and shuts down cleanly.
+to the sender) and serves its camera as MJPEG at http://127.0.0.1:8600+k/stream.mjpg. With
+--wired-pty DIR, each blimp's wired serial port (the trusted port 1, `World.wired(k)`) is also a
+pseudo-terminal reached at DIR/blimpk, as a USB-serial cable would be. Prints the endpoints, runs
+until Ctrl-C (or --duration simulated seconds) and shuts down cleanly.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import socket
 import sys
 import threading
+import tty
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -160,8 +165,9 @@ class Endpoints:
         if w.cameras is not None and w.frame_time_us != self._frame_time_us:
             self._frame_time_us = w.frame_time_us
             for i, hub in enumerate(self.hubs):
-                if hub.clients > 0 or hub.frame is None:
-                    hub.publish(w.cameras.frames[i])
+                frame, _ = w.camera_frame(i + 1)    # None: a stopped camera sends nothing
+                if frame is not None and (hub.clients > 0 or hub.frame is None):
+                    hub.publish(frame)
 
     def close(self) -> None:
         for hub in self.hubs:
@@ -171,6 +177,71 @@ class Endpoints:
             srv.server_close()
         for s in self.socks:
             s.close()
+
+
+class WiredPtys:
+    """Each blimp's wired serial port (port 1, trusted: SETUP_SIGNING, `blimp-gs keys install`)
+    as a pseudo-terminal: DIR/blimpk is a symlink to its /dev/pts/N, which any serial client opens
+    (pymavlink `mavlink_connection("DIR/blimp2", baud=57600)`, `blimp-gs keys install FILE --port
+    DIR/blimp2`). Raw mode, no line discipline; bytes no one reads are dropped. The simulator keeps
+    the terminal open, so a client may close and reopen it."""
+
+    def __init__(self, world: World, folder: str | Path):
+        self.world = world
+        self.folder = Path(folder)
+        self.paths: list[Path] = []
+        self.fds: list[tuple[int, int]] = []
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            for k in world.sysids:
+                path = self.folder / f"blimp{k}"
+                if path.is_symlink():
+                    path.unlink()                 # left by an earlier run
+                elif path.exists():
+                    raise OSError(f"{path} exists and is not a symlink: not replaced")
+                master, slave = os.openpty()
+                self.fds.append((master, slave))
+                tty.setraw(slave)
+                os.set_blocking(master, False)
+                os.symlink(os.ttyname(slave), path)
+                self.paths.append(path)
+        except OSError:
+            self.close()
+            raise
+
+    def pump_in(self) -> None:
+        for k, (master, _) in zip(self.world.sysids, self.fds, strict=True):
+            while True:
+                try:
+                    data = os.read(master, 4096)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:   # EIO: nothing open at the other end just now
+                    break
+                if not data:
+                    break
+                self.world.wired(k).write(data)
+
+    def pump_out(self) -> None:
+        for k, (master, _) in zip(self.world.sysids, self.fds, strict=True):
+            data = self.world.wired(k).read()
+            if not data:
+                continue
+            try:
+                os.write(master, data)
+            except OSError:       # full (nobody reads) or closed: dropped, as on a real wire
+                pass
+
+    def close(self) -> None:
+        for path in self.paths:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+        for fds in self.fds:
+            for fd in fds:
+                os.close(fd)
+        self.paths, self.fds = [], []
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -190,6 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--host", default="127.0.0.1")
     run.add_argument("--mavlink-port-base", type=int, default=14560)
     run.add_argument("--video-port-base", type=int, default=8600)
+    run.add_argument("--wired-pty", metavar="DIR", default=None,
+                     help="also serve each blimp's wired serial port (trusted: SETUP_SIGNING, "
+                     "blimp-gs keys install) as a pseudo-terminal at DIR/blimpK")
     run.add_argument("--qemu", action="store_true",
                      help="fly the flashed STM32F405 image in QEMU over HIL (docs/board.md)")
     sub.add_parser("experiment", add_help=False,
@@ -230,6 +304,16 @@ def run(args) -> int:
         world.close()
         print(f"blimp-sitl: cannot open the endpoints: {exc}", file=sys.stderr)
         return 1
+    wired = None
+    if args.wired_pty:
+        try:
+            wired = WiredPtys(world, args.wired_pty)
+        except OSError as exc:
+            ends.close()
+            world.close()
+            print(f"blimp-sitl: cannot make the wired ports in {args.wired_pty}: {exc}",
+                  file=sys.stderr)
+            return 1
     stop = threading.Event()
     old = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     print(f"blimp-sitl: {args.blimps} blimps, scenario {args.scenario}, seed {args.seed}, "
@@ -237,6 +321,8 @@ def run(args) -> int:
     for k in world.sysids:
         print(f"  blimp {k}: mavlink udp:{args.host}:{args.mavlink_port_base + k} (sysid {k})  "
               f"camera http://{args.host}:{args.video_port_base + k}/stream.mjpg", flush=True)
+        if wired is not None:
+            print(f"  blimp {k}: wired serial {wired.paths[k - 1]}", flush=True)
     print("  Ctrl-C to stop", flush=True)
     clock = Clock(speedup)
     end_us = math.inf if math.isinf(args.duration) else int(args.duration * 1e6)
@@ -244,8 +330,12 @@ def run(args) -> int:
     try:
         while not stop.is_set() and world.time_us < end_us:
             ends.pump_in()
+            if wired is not None:
+                wired.pump_in()
             world.step(STEP_S)
             ends.pump_out()
+            if wired is not None:
+                wired.pump_out()
             clock.wait_until(world.time_us)
             if clock.behind_s > 1.0 and world.time_us - warned_at_us > 10_000_000:
                 warned_at_us = world.time_us
@@ -256,6 +346,8 @@ def run(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, old)
         ends.close()
+        if wired is not None:
+            wired.close()
         sim_s = world.time_us * 1e-6
         collisions = len(world.collisions)
         world.close()

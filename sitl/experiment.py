@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl import metrics
+from sitl.log import TruthLog
 
 TURNS = ("RR", "LL", "RL", "LR")   # direction of the turn at waypoint j, then at j+1
 START_HOLD_S = 15.0                # the pilot waits this long for the formation to form
@@ -60,6 +61,8 @@ class TrialSpec:
     seed: int
     switch: bool
     variant: Variant = field(default_factory=Variant)
+    # --tlog: write the ground station's <name>.tlog and the simulator's <name>.truth.csv here
+    record_dir: str | None = None
 
     @property
     def name(self) -> str:
@@ -222,21 +225,63 @@ class TrialResult:
                 "waypoints_ne": self.course.waypoints_ne, "start_ne": self.course.start_ne}
 
 
+class TrialTruthLog(TruthLog):
+    """The simulator's ground truth of a recorded trial (sitl/log.py's CSV, `pose` rows), one
+    row per blimp at every control step, with the values the runner scores (World.pose) written
+    exactly (repr: each reads back as the same float64), and the camera mount
+    (`# camera_x_m=...`), so that `blimp-log metrics` rebuilds the runner's Trajectory bit for
+    bit. Written by the simulator side only; the ground station never reads it."""
+
+    def __init__(self, path, world):
+        super().__init__(path, world)
+        self._f.write(f"# camera_x_m={float(world.params.camera.position_m[0])!r}\n")
+
+    def poses(self, time_us: int) -> None:
+        w = self._world
+        lines = []
+        for k in range(w.n):
+            p = w.pose(k + 1)
+            vals = [*p["position_m"], p["roll_rad"], p["pitch_rad"], p["yaw_rad"],
+                    *p["velocity_m_s"], *p["rate_rad_s"], *w.af.rotor_state[k]]
+            lines.append(f"pose,{int(time_us)},{w.sysids[k]},"
+                         + ",".join(repr(float(v)) for v in vals) + "\n")
+        self._f.write("".join(lines))
+
+
 def _session_class():
     from groundstation.lockstep import LockstepSession
 
     class ExperimentSession(LockstepSession):
         """LockstepSession that also keeps each blimp's true heading per sample (for the
-        bearing diagnostic; the operator's view has it, the control path does not)."""
+        bearing diagnostic; the operator's view has it, the control path does not), and, when
+        the trial is recorded, writes the ground truth at each sample."""
+
+        truth: TrialTruthLog | None = None
 
         def _sample(self, now, poses):
             sample = super()._sample(now, poses)
             if not hasattr(self, "yaws"):
                 self.yaws = []
             self.yaws.append([poses[k].yaw_rad for k in self.cfg.order])
+            if self.truth is not None:
+                self.truth.poses(self.world.time_us)
             return sample
 
     return ExperimentSession
+
+
+def _recorders(spec: TrialSpec, world):
+    """(SessionLog of <name>.tlog, TrialTruthLog of <name>.truth.csv) for a recorded trial, each
+    file started afresh; (None, None) otherwise."""
+    if spec.record_dir is None:
+        return None, None
+    from groundstation.app import SessionLog
+
+    folder = Path(spec.record_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{spec.name}.tlog").unlink(missing_ok=True)   # SessionLog appends
+    return (SessionLog(folder, f"{spec.name}.tlog", frames_name=None),
+            TrialTruthLog(folder / f"{spec.name}.truth.csv", world))
 
 
 def run_trial(spec: TrialSpec) -> TrialResult:
@@ -251,14 +296,21 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     cfg = _config(v)
     pilot = make_pilot(c, spec.switch, v)
     with _world(spec, start_pos, start_yaw) as world:
-        session = LockstepSession(world, cfg, pilot)
-        done_at = None
-        while session.now_s < v.time_limit_s:
-            session.run(1.0)
-            if pilot.done and done_at is None:
-                done_at = session.now_s
-            if done_at is not None and session.now_s >= done_at + SETTLE_S:
-                break
+        tlog, truth = _recorders(spec, world)
+        session = LockstepSession(world, cfg, pilot, log=tlog)
+        session.truth = truth
+        try:
+            done_at = None
+            while session.now_s < v.time_limit_s:
+                session.run(1.0)
+                if pilot.done and done_at is None:
+                    done_at = session.now_s
+                if done_at is not None and session.now_s >= done_at + SETTLE_S:
+                    break
+        finally:
+            for recorder in (tlog, truth):
+                if recorder is not None:
+                    recorder.close()
         samples = session.samples
         yaws = np.array(session.yaws)
         cam_x = float(world.params.camera.position_m[0])
@@ -640,6 +692,10 @@ def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser
     ap.add_argument("--plots", type=int, default=3, help="PNG plots per condition (-1: all)")
     ap.add_argument("--merge", nargs="+", default=None, metavar="DIR",
                     help="run nothing: summarise the trials of these output folders into --out")
+    ap.add_argument("--tlog", action="store_true",
+                    help="also record each trial: the ground station's <name>.tlog and the "
+                         "simulator's ground truth <name>.truth.csv in --out (blimp-log "
+                         "metrics/plot read them)")
     d = Variant()
     ap.add_argument("--turn-deg", type=float, default=d.turn_deg)
     ap.add_argument("--turns", choices=TURNS, default=d.turns,
@@ -688,6 +744,8 @@ def main(argv: Iterable[str] | None = None) -> int:
         print(f"blimp-sitl experiment: {exc}", file=sys.stderr)
         return 2
     specs = specs_for(args.trials, args.seed, args.switch, v)
+    if args.tlog:
+        specs = [replace(s, record_dir=str(Path(args.out))) for s in specs]
     where = (f"cluster {args.cluster}" if args.cluster
              else f"{args.jobs or os.cpu_count()} processes")
     print(f"blimp-sitl experiment: {len(specs)} trials ({v.label()}), {where}", file=sys.stderr)

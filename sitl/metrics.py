@@ -58,6 +58,15 @@ def formation_area(pos_m: np.ndarray) -> np.ndarray:
     return np.mean(tri, axis=0)
 
 
+def camera_distance_m(north_m: float, east_m: float, yaw_rad: float, target_north_m: float,
+                      target_east_m: float, camera_x_m: float) -> float:
+    """True horizontal distance [m] from a blimp's nose camera (camera_x_m ahead of its centre of
+    buoyancy, heading yaw_rad) to the centre of the blimp it follows: the metrics' true_d_m."""
+    cam_n = north_m + camera_x_m * math.cos(yaw_rad)
+    cam_e = east_m + camera_x_m * math.sin(yaw_rad)
+    return math.hypot(target_north_m - cam_n, target_east_m - cam_e)
+
+
 def target_bearing(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
                    order: tuple[int, ...], camera_x_m: float = 0.41) -> np.ndarray:
     """(T, N) true bearing [rad] of whom each blimp follows, from its nose camera (positive to the

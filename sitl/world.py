@@ -137,12 +137,24 @@ class World:
         """Trusted wired byte pipe (serial port 1) of the blimp with system id k."""
         return self._wired_pipes[k - 1]
 
-    def camera_frame(self, k: int) -> tuple[np.ndarray, int]:
+    def camera_frame(self, k: int) -> tuple[np.ndarray | None, int]:
         """(latest BGR frame of blimp k's camera, its time [us]). The array is reused for the
-        next frame: copy it to keep it."""
+        next frame: copy it to keep it. None while the camera is stopped (`camera_fault`)."""
         if self.cameras is None:
             raise RuntimeError("this world was made with cameras=False")
+        if self.cameras.faults.get(k - 1) == "stop":
+            return None, self.frame_time_us
         return self.cameras.frames[k - 1], self.frame_time_us
+
+    def camera_fault(self, k: int, mode: str | None) -> None:
+        """Fault injection on blimp k's camera from the next frame on: "stop" (no frames:
+        camera_frame gives None), "freeze" (the last image, byte for byte, at every frame time)
+        or None (working again)."""
+        if self.cameras is None:
+            raise RuntimeError("this world was made with cameras=False")
+        if k not in self.sysids:
+            raise ValueError(f"no blimp with system id {k!r}; this world has 1..{self.n}")
+        self.cameras.set_fault(k - 1, mode)
 
     def set_rotor_commands(self, k: int, cmd) -> None:
         """Open-loop rotor commands for blimp k (only without firmware: physics tests)."""
@@ -151,6 +163,22 @@ class World:
         c = self.af.rotor_cmd.copy()
         c[k - 1] = cmd
         self.af.set_commands(c)
+
+    def reboot(self, k: int) -> None:
+        """Fault injection: blimp k's firmware restarts now, as after a brown-out or a watchdog
+        reset in flight. RAM state is lost (estimator, setpoint, arming, serial buffers, the
+        signing stream table); storage is kept (parameters, the signing key and its stored
+        timestamp). The rotors stop at once (their commands go to zero; the props spin down
+        with their lag), the board clock restarts at 0, and the blimp comes up disarmed and
+        sends its boot-time messages (HEARTBEAT, BLIMP_STATE with time_boot_ms from 0, any
+        STATUSTEXT of the parameter load) from its next tick."""
+        if self.fw is None:
+            raise RuntimeError("this world was made with firmware=False: nothing to reboot")
+        if k not in self.sysids:
+            raise ValueError(f"no blimp with system id {k!r}; this world has "
+                             f"{self.sysids[0]}..{self.sysids[-1]}")
+        self.fw[k - 1].reboot(self.time_us)
+        self.af.rotor_cmd[k - 1] = 0.0
 
     # ---- ground truth (never read by the control path) ----
 

@@ -44,7 +44,8 @@ _Static_assert((int)VEHICLE_MODE_FOLLOWER == (int)BLIMP_SETPOINT_MODE_FOLLOWER, 
 #define LINK_PORT_IDLE_US 5000000u             /* telemetry streams on the wired port only while it hears
                                                   a frame at least this often (signing costs time) */
 /* Signing timestamps [10 us]. The stored timestamp is kept at most half a margin behind the one in
- * use; a boot starts a whole margin above the stored one, so it never goes backwards. */
+ * use; a boot starts a whole margin above the stored one, so it never goes backwards, and refuses
+ * every frame up to half a margin above it: after a power cut those may have been obeyed already. */
 #define LINK_TS_MARGIN 1000000u                /* 10 s */
 #define LINK_TS_PER_US 10u                     /* 1 timestamp unit = 10 us */
 #define LINK_TS_LIMIT (1ull << 47)             /* highest accepted initial timestamp: year 2459 */
@@ -91,7 +92,7 @@ static struct {
     mavlink_signing_t signing;       /* one for both ports: one timestamp, link_id set per frame */
     mavlink_signing_streams_t streams;
     uint64_t ts_base;                /* signing clock = ts_base + now_us / 10 */
-    uint64_t ts_floor;               /* stored timestamp at boot: signed frames at or below are replays */
+    uint64_t ts_floor;               /* signed frames at or below are replays: stored at boot + margin/2 */
     uint64_t ts_stored;
     bool reboot_pending;
     uint64_t reboot_at_us;
@@ -325,7 +326,7 @@ static void load_signing(void)
     memset(&L.streams, 0, sizeof L.streams);
     L.signing.accept_unsigned_callback = accept_unsigned;
     L.keyed = L.locked = false;
-    L.ts_floor = 0;
+    uint64_t stored = 0;
     if (hal_storage_load(HAL_STORAGE_SIGNING, &b, sizeof b)) {
         bool valid = b.magic == LINK_SIGNING_MAGIC && b.version == LINK_SIGNING_VERSION && b.keyed <= 1u &&
                      b.crc == params_crc32(0, &b, (uint32_t)offsetof(signing_block_t, crc));
@@ -336,11 +337,12 @@ static void load_signing(void)
         } else if (b.keyed) {
             L.keyed = true;
             memcpy(L.signing.secret_key, b.key, sizeof b.key);
-            L.ts_floor = (uint64_t)b.timestamp_lo | ((uint64_t)b.timestamp_hi << 32);
+            stored = (uint64_t)b.timestamp_lo | ((uint64_t)b.timestamp_hi << 32);
         }
     }
-    L.ts_stored = L.ts_floor;
-    L.signing.timestamp = L.keyed ? L.ts_floor + LINK_TS_MARGIN : 0;
+    L.ts_stored = stored;
+    L.ts_floor = L.keyed ? stored + LINK_TS_MARGIN / 2u : 0;
+    L.signing.timestamp = L.keyed ? stored + LINK_TS_MARGIN : 0;
     L.ts_base = L.signing.timestamp - L.now_us / LINK_TS_PER_US;
     /* Locked: we hold no key we trust, so say so by sending unsigned. */
     L.signing.flags = L.locked ? 0u : MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;

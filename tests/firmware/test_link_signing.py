@@ -250,12 +250,16 @@ def test_key_and_timestamp_survive_a_reboot(blimp, gs, dialect, case, commanded)
     blimp.step(0.1)
     after = frame_timestamps(blimp, blimp.take())
     assert after and min(after) > max(before)  # never backwards across the reboot
-    # the last frame recorded before the reboot is refused as a replay ...
-    replays = blimp.stats().rx_replay
-    blimp.send(recorded[-1] if commanded else recorded[0], steps=2)
-    assert blimp.stats().rx_replay == replays + 1
-    assert lb.of_type(blimp.recv(), "COMMAND_ACK") == []
-    # ... while fresh signed traffic is obeyed, and unsigned is not
+    # every frame recorded before the reboot is refused as a replay, the last one too: after a
+    # power cut the stored timestamp may lag it by up to half a margin ...
+    for frame in (recorded[0], recorded[-1]):
+        replays = blimp.stats().rx_replay
+        blimp.send(frame, steps=2)
+        assert blimp.stats().rx_replay == replays + 1
+        assert lb.of_type(blimp.recv(), "COMMAND_ACK") == []
+    # ... while fresh signed traffic is obeyed (the ground station signs above the newest
+    # timestamp it has seen, the blimp's among them, as pymavlink does), and unsigned is not
+    gs.signing.timestamp = max(gs.signing.timestamp, max(after))
     blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
     assert [a.result for a in lb.of_type(blimp.recv(), "COMMAND_ACK")] == [
         dialect.MAV_RESULT_ACCEPTED

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import mavlink_dialect
-from groundstation.app import CameraReader, GroundStation, Pipeline
+from groundstation.app import CameraReader, GroundStation, Pipeline, Telemetry
 from groundstation.cli import main
 from groundstation.config import Formation, sitl_config
 from groundstation.control import SetpointMode
@@ -61,6 +61,36 @@ def test_pipeline_followers_follow_what_their_cameras_see():
     assert pipe.estimate(2, 1, 1.0).distance_m == pytest.approx(1.9, rel=0.05)
     # blimp 3: searching, rotating in place
     assert f3.force_x_n == 0.0 and f3.torque_z_nm != 0.0
+
+
+def tel(t, height_m):
+    return Telemetry(t, height_m, 0.0, 0.0, 0.0, 0.0, 0.0, True, 3, 0)
+
+
+SEARCH_HEIGHT_CASES = [
+    # (what, the target's telemetry height or None, the height the search must hold)
+    ("level_with_the_target", 1.45, 1.45),
+    ("no_target_telemetry_holds_where_it_began", None, 1.30),
+]
+
+
+@pytest.mark.parametrize("what,target_h,held", SEARCH_HEIGHT_CASES,
+                         ids=[c[0] for c in SEARCH_HEIGHT_CASES])
+def test_a_searching_blimp_holds_a_fixed_height_while_it_sinks(what, target_h, held):
+    # blimp 3 sees nothing and searches; its altimeter says it sinks 2 cm per step: the height
+    # setpoint must not follow it down (a target re-read each step held nothing)
+    cfg = sitl_config(3)
+    pipe = Pipeline(cfg)
+    heights = []
+    for k in range(40):
+        t = k / 20
+        pipe.on_telemetry(3, tel(t, 1.30 - 0.02 * k))
+        if target_h is not None:
+            pipe.on_telemetry(1, tel(t, target_h))
+        pipe.on_frame(3, t, blank(seed=k))
+        heights.append(pipe.step(t)[3].height_m)
+    assert pipe.swarm.role(3) is Role.SEARCHING
+    assert heights == pytest.approx([held] * len(heights))
 
 
 SLOT_CASES = [

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import struct
+from array import array
 
 import pytest
 
@@ -102,6 +103,18 @@ def test_sitl_truth_gives_trajectories_and_area(sitl_flight, dialect, tmp_path):
         pos = at[t_us]
         assert area == pytest.approx(triangle_area(pos[1], pos[2], pos[3]), abs=1e-9)
     assert areas[-1] > areas[0]          # blimp 1 flew out of the initial line
+
+
+def test_area_is_the_experiments_definition():
+    # sitl/metrics.py formation_area: four blimps give the mean of the consecutive triangles
+    # (1,2,3) of area 1 and (2,3,4) of area 3 -> 2 m^2 (the polygon 1-2-3-4 crosses itself and
+    # its shoelace area would be 0)
+    c = plot.Collected()
+    for sysid, (x, y) in {1: (0.0, 0.0), 2: (2.0, 0.0), 3: (0.0, 1.0), 4: (2.0, 3.0)}.items():
+        c.truth[sysid] = (array("d", [0.0, 0.5]), array("d", [x, x]), array("d", [y, y]))
+    c.truth[4][0][1] = 0.6                 # blimp 4 has no pose at 0.5 s: that time is skipped
+    times, areas = plot.formation_area(c)
+    assert times == [0.0] and areas == pytest.approx([2.0])
 
 
 def test_missing_truth_file_is_named(host_flight, tmp_path):

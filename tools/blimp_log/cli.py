@@ -114,8 +114,9 @@ def cmd_metrics(args) -> int:
     from tools.blimp_log import metrics as metrics_mod
 
     try:
-        m = metrics_mod.trial_metrics(Path(args.log),
-                                      Path(args.course) if args.course else None)
+        m, report = metrics_mod.trial_metrics(Path(args.log),
+                                              Path(args.course) if args.course else None,
+                                              Path(args.truth) if args.truth else None)
     except metrics_mod.MetricsUnavailable as e:
         sys.stderr.write(f"blimp-log metrics: {e}\n")
         return EXIT_UNAVAILABLE
@@ -123,7 +124,7 @@ def cmd_metrics(args) -> int:
         sys.stdout.write(json.dumps(m, indent=1, default=float) + "\n")
     else:
         sys.stdout.write(metrics_mod.format_text(m))
-    return EXIT_OK
+    return finish(report) if report is not None else EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -179,11 +180,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plot)
 
     m = sub.add_parser("metrics", help="experiment metrics (completed, area, area RMSE) of a "
-                       "trial, by the experiment's own scoring (sitl/metrics.py)")
-    m.add_argument("log", help="a trial's samples CSV written by `blimp-sitl experiment` "
-                   "(<name>.csv; a .tlog lacks the ground truth the metrics need)")
+                       "trial, by the experiment's own scoring (sitl/metrics.py), from its "
+                       ".tlog and ground truth or its samples CSV")
+    m.add_argument("log", help="a trial recorded by `blimp-sitl experiment --tlog` "
+                   "(<name>.tlog, with its ground truth beside it), or its samples CSV "
+                   "(<name>.csv)")
     m.add_argument("--course", default=None,
                    help="the trial's JSON with waypoints_ne (default: <name>.json beside it)")
+    m.add_argument("--truth", default=None,
+                   help="the simulator's ground-truth CSV of a .tlog (default: "
+                        "<name>.truth.csv beside it, else truth.csv)")
     m.add_argument("--json", action="store_true", help="machine-readable JSON")
     m.set_defaults(func=cmd_metrics)
     return p

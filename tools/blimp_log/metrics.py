@@ -1,15 +1,31 @@
 """`blimp-log metrics` (issues 9 and 7): the experiment's metrics (completed, average area, area
-RMSE, ...) recomputed from a recorded trial with the experiment's own scoring (sitl/metrics.py),
-so that they are the runner's numbers for the same flight. The input is the per-trial samples CSV
-that `blimp-sitl experiment` writes (<name>.csv, with <name>.json beside it for the course): a
-.tlog alone lacks the ground truth and the camera-track validity that the metrics are defined on.
+RMSE, ...) recomputed from a recorded trial with the experiment's own scoring (sitl/metrics.py
+`evaluate`), so that they are the runner's numbers for the same flight. Two inputs:
+- a trial's .tlog (`blimp-sitl experiment --tlog`) with the simulator's ground truth beside it
+  (<name>.truth.csv): who leads, whom each blimp follows and whether its camera track is valid
+  come from the ground station's estimate records (groundstation/app.py EstimateRecorder,
+  component MAV_COMP_ID_LOG), positions and headings from the truth at the same control steps;
+- the per-trial samples CSV (<name>.csv) that the experiment writes anyway.
+Either way the course (waypoints_ne) comes from <name>.json beside it.
 """
 
 from __future__ import annotations
 
+import csv
 import importlib
 import json
+import math
+import re
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import mavlink_dialect
+from tools.blimp_log.reader import NOT_A_TLOG, ReadReport, TlogReader
+
+MAV_COMP_ID_LOG = 155          # the estimate records' component (groundstation/app.py)
+_VALID = re.compile(r"^v_(\d+)_(\d+)$")
+_CAMERA = re.compile(r"^#\s*camera_x_m=([-+0-9.eE]+)\s*$")
 
 
 class MetricsUnavailable(RuntimeError):
@@ -25,7 +41,7 @@ def _experiment():
         raise MetricsUnavailable("not available until the experiment metrics exist (issue 7: "
                                  f"sitl/metrics.py, sitl/experiment.py): {e}") from e
     for module, name in ((experiment, "read_samples_csv"), (metrics, "evaluate"),
-                         (config, "sitl_config")):
+                         (metrics, "camera_distance_m"), (config, "sitl_config")):
         if not hasattr(module, name):
             raise MetricsUnavailable(f"not available: {module.__name__}.{name} is missing")
     return experiment, metrics, config
@@ -36,32 +52,184 @@ def is_samples_csv(path: Path) -> bool:
         return f.read(10) == b"t_s,leader"
 
 
-def trial_metrics(samples_csv: Path, course_json: Path | None = None) -> dict:
-    """The metrics of one trial, as the experiment runner computes them (sitl.metrics.evaluate)."""
-    experiment, metrics, config = _experiment()
-    if not is_samples_csv(samples_csv):
+def beside(path: Path, suffix: str) -> Path:
+    """<dir>/<name><suffix> for <dir>/<name>.<ext> (switch_1.tlog -> switch_1.truth.csv)."""
+    return path.with_name(path.stem + suffix)
+
+
+# ---- the trajectory from a tlog and its ground truth -------------------------------------------
+
+@dataclass
+class Steps:
+    """The ground station's control steps as its estimate records give them, by time_boot_ms:
+    the leader, and per blimp that follows someone (target, track valid)."""
+    leader: dict[int, int]
+    follows: dict[int, dict[int, tuple[int, bool]]]
+    report: ReadReport
+
+
+def read_steps(tlog: Path, dialect: Any = None) -> Steps:
+    reader = TlogReader(tlog, dialect if dialect is not None else mavlink_dialect.load())
+    leader: dict[int, int] = {}
+    follows: dict[int, dict[int, tuple[int, bool]]] = {}
+    for rec in reader:
+        msg = rec.msg
+        if msg.get_type() != "NAMED_VALUE_INT" or msg.get_srcComponent() != MAV_COMP_ID_LOG:
+            continue
+        ms = int(msg.time_boot_ms)
+        if msg.name == "leader":
+            leader[ms] = int(msg.value)
+            follows.setdefault(ms, {})
+        elif m := _VALID.match(msg.name):
+            follows.setdefault(ms, {})[int(m.group(1))] = (int(m.group(2)), msg.value != 0)
+    return Steps(leader, follows, reader.report)
+
+
+def read_truth(path: Path) -> tuple[dict[int, dict[int, tuple[float, float, float]]],
+                                    float | None]:
+    """blimp-sitl's truth CSV: {time_us: {sysid: (north, east, yaw)}} from its `pose` rows, and
+    the camera mount from a `# camera_x_m=` line (None when the file has none)."""
+    poses: dict[int, dict[int, tuple[float, float, float]]] = {}
+    camera_x = None
+    with open(path, newline="", encoding="ascii", errors="replace") as f:
+        for line in f:
+            if line.startswith("#"):
+                if m := _CAMERA.match(line):
+                    camera_x = float(m.group(1))
+                continue
+            row = next(csv.reader([line]))
+            if len(row) < 9 or row[0] != "pose":
+                continue
+            try:
+                poses.setdefault(int(row[1]), {})[int(row[2])] = (
+                    float(row[3]), float(row[4]), float(row[8]))
+            except ValueError:
+                continue
+    return poses, camera_x
+
+
+def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None):
+    """(metrics.Trajectory, ReadReport): the runner's Trajectory rebuilt from a recorded trial.
+    Sample times are the truth's time_us at the ground station's control steps (the estimate
+    records' time_boot_ms, in ms), so they are the runner's sample times exactly."""
+    import numpy as np
+
+    _, metrics, _ = _experiment()
+    steps = read_steps(tlog)
+    if steps.report.damage == NOT_A_TLOG:
+        raise MetricsUnavailable(f"{steps.report.damage_text()}: neither a trial .tlog nor a "
+                                 "trial samples CSV (header 't_s,leader,...')")
+    if not steps.leader:
         raise MetricsUnavailable(
-            f"{samples_csv}: not a trial samples CSV (header 't_s,leader,...'); a .tlog holds "
-            "neither the ground truth nor the camera-track validity the metrics need: score the "
-            "<name>.csv that `blimp-sitl experiment` writes for each trial")
-    course_json = course_json or samples_csv.with_suffix(".json")
+            f"{tlog}: no estimate records (NAMED_VALUE_INT 'leader' and 'v_<obs>_<tgt>' from "
+            f"component {MAV_COMP_ID_LOG}): who led and whether each follower's camera track "
+            "was valid are not in this log; record the trial with `blimp-sitl experiment "
+            "--tlog` (or a ground station with a session log)")
+    if not truth.exists():
+        raise MetricsUnavailable(
+            f"no ground truth: {truth} not found (the metrics are defined on the true "
+            "positions; `blimp-sitl experiment --tlog` writes <name>.truth.csv beside the "
+            "tlog; or give it with --truth)")
+    poses, cam_x = read_truth(truth)
+    if camera_x_m is not None:
+        cam_x = camera_x_m
+    if cam_x is None:
+        from sitl.params import SimParams
+
+        cam_x = float(SimParams().camera.position_m[0])   # the simulator's camera mount
+    at_ms: dict[int, int] = {}
+    for t_us in poses:
+        at_ms.setdefault(t_us // 1000, t_us)
+    missing = [ms for ms in steps.leader if ms not in at_ms]
+    if missing:
+        raise MetricsUnavailable(
+            f"{truth}: no ground-truth pose at {len(missing)} of the {len(steps.leader)} control "
+            f"steps in {tlog.name} (first at {missing[0] / 1000:.3f} s): the truth must be "
+            "written at the ground station's control steps, as `blimp-sitl experiment --tlog` "
+            "writes it")
+    times_us = [at_ms[ms] for ms in sorted(steps.leader)]
+    order = tuple(sorted(poses[times_us[0]]))
+    t, pos, leader, follows, valid, true_d = [], [], [], [], [], []
+    for ms, t_us in zip(sorted(steps.leader), times_us, strict=True):
+        at = poses[t_us]
+        if tuple(sorted(at)) != order:
+            raise MetricsUnavailable(f"{truth}: at {t_us} us the poses are of blimps "
+                                     f"{sorted(at)}, not {list(order)}")
+        fol = steps.follows.get(ms, {})
+        unknown = {steps.leader[ms], *fol, *(g for g, _ in fol.values())} - set(order) - {0}
+        if unknown:
+            raise MetricsUnavailable(f"{tlog.name}: at {ms / 1000:.3f} s the records name blimps "
+                                     f"{sorted(unknown)} that the ground truth lacks")
+        if steps.leader[ms] == 0:
+            raise MetricsUnavailable(f"{tlog.name}: no leader at {ms / 1000:.3f} s (the "
+                                     "metrics follow the blimp leading at each step)")
+        t.append(t_us * 1e-6)
+        pos.append([at[s][:2] for s in order])
+        leader.append(steps.leader[ms])
+        f_row, v_row, d_row = [], [], []
+        for s in order:
+            target, ok = fol.get(s, (0, True))
+            f_row.append(target)
+            v_row.append(ok if target else True)
+            if target:
+                me, it = at[s], at[target]
+                d_row.append(metrics.camera_distance_m(me[0], me[1], me[2], it[0], it[1],
+                                                       cam_x))
+            else:
+                d_row.append(math.nan)
+        follows.append(f_row)
+        valid.append(v_row)
+        true_d.append(d_row)
+    traj = metrics.Trajectory(np.array(t), np.array(pos), np.array(leader), np.array(follows),
+                              np.array(valid, dtype=bool), np.array(true_d), order)
+    return traj, steps.report
+
+
+# ---- scoring ------------------------------------------------------------------------------------
+
+def _course(path: Path, course_json: Path | None) -> tuple[Path, dict]:
+    course_json = course_json or path.with_suffix(".json")
     if not course_json.exists():
-        raise MetricsUnavailable(f"{course_json} not found: it gives the course (waypoints_ne)")
-    trial = json.loads(course_json.read_text())
-    traj = experiment.read_samples_csv(samples_csv)
+        raise MetricsUnavailable(f"{course_json} not found: it gives the course (waypoints_ne; "
+                                 "`blimp-sitl experiment` writes <name>.json for each trial)")
+    return course_json, json.loads(course_json.read_text())
+
+
+def trial_metrics(path: Path, course_json: Path | None = None,
+                  truth: Path | None = None) -> tuple[dict, ReadReport | None]:
+    """The metrics of one trial, as the experiment runner computes them (sitl.metrics.evaluate),
+    from its samples CSV or its .tlog + ground truth; and the tlog's ReadReport (None for a
+    CSV)."""
+    experiment, metrics, config = _experiment()
+    report = None
+    if is_samples_csv(path):
+        _, trial = _course(path, course_json)
+        traj = experiment.read_samples_csv(path)
+        source = "samples CSV"
+    else:
+        if truth is None:
+            truth = beside(path, ".truth.csv")
+            if not truth.exists() and path.with_name("truth.csv").exists():
+                truth = path.with_name("truth.csv")
+        traj, report = trajectory_from_log(path, truth)
+        _, trial = _course(path, course_json)
+        source = f"tlog + {truth.name}"
     d_setpoint_m = config.sitl_config(len(traj.order)).formation.d_setpoint_m
-    m = metrics.evaluate(traj, [tuple(w) for w in trial["waypoints_ne"]], d_setpoint_m)
-    return {"trial": trial.get("name", samples_csv.stem), "d_setpoint_m": d_setpoint_m,
-            **m.as_dict()}
+    arrive = (trial.get("variant") or {}).get("arrive_radius_m", metrics.ARRIVE_RADIUS_M)
+    m = metrics.evaluate(traj, [tuple(w) for w in trial["waypoints_ne"]], d_setpoint_m,
+                         arrive_radius_m=arrive)
+    return ({"trial": trial.get("name", path.stem), "source": source,
+             "samples": int(len(traj.t_s)), "d_setpoint_m": d_setpoint_m, **m.as_dict()},
+            report)
 
 
 def format_text(m: dict) -> str:
-    lines = [f"trial      {m['trial']}",
+    lines = [f"trial      {m['trial']}  ({m['source']}, {m['samples']} samples)",
              f"completed  {'yes' if m['completed'] else 'no: ' + m['why_not']}",
              f"average area  {m['average_area_m2']:.3f} m^2",
              f"area RMSE     {m['area_rmse_m2']:.3f} m^2 (against the pre-turn formation, "
              f"{m['reference_area_m2']:.3f} m^2)"]
     lines += [f"{k:24s} {v}" for k, v in m.items()
-              if k not in ("trial", "completed", "why_not", "average_area_m2", "area_rmse_m2",
-                           "reference_area_m2")]
+              if k not in ("trial", "source", "samples", "completed", "why_not",
+                           "average_area_m2", "area_rmse_m2", "reference_area_m2")]
     return "\n".join(lines) + "\n"

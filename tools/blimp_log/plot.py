@@ -1,8 +1,9 @@
 """`blimp-log plot` (issue 9): PNG figures (matplotlib, Agg) of height, attitude, setpoint vs
 response, rotor commands, follower estimates (distance d and bearing psi, paper eqs 1-3, logged as
-NAMED_VALUE_FLOAT "d_<obs>_<tgt>" [m] / "psi_<obs>_<tgt>" [rad]), formation area and top-view
-trajectories from simulator ground truth (blimp-sitl's truth CSV, sitl/log.py). A figure whose data
-is absent says so. Series are decimated past MAX_POINTS, so memory stays bounded on any log.
+NAMED_VALUE_FLOAT "d_<obs>_<tgt>" [m] / "psi_<obs>_<tgt>" [rad]), formation area (the
+experiment's definition, sitl/metrics.py formation_area) and top-view trajectories from simulator
+ground truth (blimp-sitl's truth CSV, sitl/log.py). A figure whose data is absent says so. Series
+are decimated past MAX_POINTS, so memory stays bounded on any log.
 """
 
 from __future__ import annotations
@@ -115,6 +116,13 @@ def read_truth(path: Path, c: Collected) -> None:
     c.truth_note = f"ground truth from {path.name}" if rows else f"{path.name} holds no poses"
 
 
+def default_truth(log: Path) -> Path:
+    """The ground truth beside a log: <name>.truth.csv (a recorded experiment trial) when it
+    exists, else truth.csv (`blimp-sitl run --log truth.csv`)."""
+    own = log.with_name(log.stem + ".truth.csv")
+    return own if own.exists() else log.with_name("truth.csv")
+
+
 def collect(reader: TlogReader, truth: str | None = None) -> Collected:
     c = Collected()
     t0 = None
@@ -123,7 +131,7 @@ def collect(reader: TlogReader, truth: str | None = None) -> Collected:
         handler = HANDLERS.get(rec.msg.get_type())
         if handler is not None:
             handler(c, (rec.t_us - t0) / 1e6, rec.msg.get_srcSystem(), rec.msg)
-    path = Path(truth) if truth else reader.path.with_name("truth.csv")
+    path = Path(truth) if truth else default_truth(reader.path)
     if path.exists():
         read_truth(path, c)
     else:
@@ -132,26 +140,25 @@ def collect(reader: TlogReader, truth: str | None = None) -> Collected:
     return c
 
 
-def polygon_area(xs: list[float], ys: list[float]) -> float:
-    """Shoelace area of the polygon through the points in the given order [m^2]."""
-    n = len(xs)
-    s = sum(xs[k] * ys[(k + 1) % n] - xs[(k + 1) % n] * ys[k] for k in range(n))
-    return abs(s) / 2.0
-
-
 def formation_area(c: Collected) -> tuple[list[float], list[float]]:
-    """Area of the horizontal polygon of the blimps (sysid order) at each common truth time."""
+    """The experiment's formation area (sitl/metrics.py formation_area: the triangle of three
+    blimps, the mean of the triangles of consecutive blimps (k, k+1, k+2) for more) of the
+    blimps in sysid order (the swarm order of the simulator's configuration) at each truth time
+    that has every blimp."""
+    import numpy as np
+
+    from sitl.metrics import formation_area as area_of
+
     ids = sorted(c.truth)
     if len(ids) < 3:
         return [], []
     index = [{t: k for k, t in enumerate(c.truth[i][0])} for i in ids]
     times = [t for t in c.truth[ids[0]][0] if all(t in ix for ix in index[1:])]
-    areas = []
-    for t in times:
-        ks = [ix[t] for ix in index]
-        areas.append(polygon_area([c.truth[i][1][k] for i, k in zip(ids, ks, strict=True)],
-                                  [c.truth[i][2][k] for i, k in zip(ids, ks, strict=True)]))
-    return times, areas
+    if not times:
+        return [], []
+    pos = np.array([[(c.truth[i][1][ix[t]], c.truth[i][2][ix[t]])
+                     for i, ix in zip(ids, index, strict=True)] for t in times])
+    return times, [float(a) for a in area_of(pos)]
 
 
 def _figure(rows: int = 1, size: tuple[float, float] | None = None):
@@ -292,7 +299,10 @@ def plot_area(c: Collected, path: Path) -> tuple[Path, str]:
     plt, fig, (ax,) = _figure()
     ax.plot(times, areas)
     ax.set_ylabel("area [m^2]")
-    ax.set_title(f"formation area, horizontal polygon of blimps {sorted(c.truth)}")
+    ids = sorted(c.truth)
+    what = ("triangle of blimps" if len(ids) == 3
+            else "mean of the triangles of consecutive blimps (k, k+1, k+2) of")
+    ax.set_title(f"formation area (the experiment's): {what} {ids}")
     _save(plt, fig, [ax], path, xlabel="simulated time [s]")
     return path, c.truth_note
 
