@@ -77,6 +77,10 @@ class Formation:
     height_offset_m: float = 0.0        # follower height = leader height + offset
     control_rate_hz: float = 20.0       # BLIMP_SETPOINT rate to each blimp
     track_bridge_s: float = 1.0         # a track survives a dropout this long
+    # Beyond the paper: no forward drive on a range the camera does not observe (the leader's
+    # image cut by the frame border gives a bearing only, and the filter's distance drifts):
+    # above this distance sigma the follower only turns toward the bearing
+    range_sigma_max_m: float = 0.15
     search_timeout_s: float = 20.0      # a search this long raises the lost-leader alert
     assistant_turn_rate_rad_s: float = 0.35  # switch assistant: commanded turn "sharp"
     assistant_hold_s: float = 1.0

@@ -115,6 +115,13 @@ def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysi
     track = inp.track
     if track is None or not track.valid:
         raise ValueError("follower_step needs a valid track; search instead")
+    psi_set = formation.psi_setpoint_rad if psi_setpoint_rad is None else psi_setpoint_rad
+    if not track.distance_sigma_m <= formation.range_sigma_max_m:
+        # bearing only (clipped detections): turn toward it, no forward drive, loops held
+        yaw, torque = pid_step(state.yaw, gains.yaw, psi_set, track.bearing_rad, dt_s)
+        new = FollowerState(state.distance, state.speed, yaw, 0.0)
+        return new, Setpoint(sysid, SetpointMode.FOLLOWER, torque_z_nm=torque,
+                             height_m=height_target(inp, formation)).finite()
     # eq (5): closing speed demand from the distance error (direct acting: too far -> close in)
     dist, v_cmd = pid_step(state.distance, gains.distance, formation.d_setpoint_m,
                            track.distance_m, dt_s)
@@ -123,7 +130,6 @@ def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysi
     closing_m_s = -track.range_rate_m_s
     speed, pitch = pid_step(state.speed, gains.speed, v_cmd, closing_m_s, dt_s)
     # eq (8): bearing to yaw torque (psi_setpoint = 0, or the follower's formation slot)
-    psi_set = formation.psi_setpoint_rad if psi_setpoint_rad is None else psi_setpoint_rad
     yaw, torque = pid_step(state.yaw, gains.yaw, psi_set, track.bearing_rad, dt_s)
     force = forward_feed_forward(gains, pitch, v_cmd, inp.own_pitch_rad)
     new = FollowerState(dist, speed, yaw, v_cmd)

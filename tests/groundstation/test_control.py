@@ -97,8 +97,33 @@ def test_non_finite_measurement_keeps_the_state():
     assert same == state and math.isfinite(u)
 
 
-def track(distance=1.5, range_rate=0.0, bearing=0.0, y=0.0, valid=True) -> TrackEstimate:
-    return TrackEstimate(1, distance, range_rate, bearing, 0.0, y, 0.0, valid, valid, 0.01)
+def track(distance=1.5, range_rate=0.0, bearing=0.0, y=0.0, valid=True,
+          sigma=0.01) -> TrackEstimate:
+    return TrackEstimate(1, distance, range_rate, bearing, 0.0, y, 0.0, valid, valid, sigma)
+
+
+RANGE_GATE_CASES = [
+    # (what, distance sigma [m], whether the distance and speed loops drive forward force)
+    ("observed_range_drives", 0.14, True),
+    ("unobserved_range_only_turns", 0.16, False),
+    ("nan_sigma_only_turns", math.nan, False),
+]
+
+
+@pytest.mark.parametrize("what,sigma,drives", RANGE_GATE_CASES,
+                         ids=[c[0] for c in RANGE_GATE_CASES])
+def test_a_drifting_range_gives_no_forward_drive(what, sigma, drives):
+    # too far (2.2 m) and to the right: forward and nose right, but with the range unobserved
+    # (bearing-only, clipped detections) only the turn remains and the loops keep their state
+    st = FollowerState()
+    st2, sp = follower_step(st, Gains(), Formation(range_sigma_max_m=0.15), 2,
+                            FollowerInputs(track(distance=2.2, bearing=0.3, sigma=sigma), 1.2,
+                                           0.0, 1.2), 0.05)
+    assert sp.torque_z_nm > 0.0 and sp.height_m == pytest.approx(1.2)
+    assert (sp.force_x_n > 0.0 and sp.pitch_rad > 0.0) is drives
+    if not drives:
+        assert sp.force_x_n == 0.0 and sp.pitch_rad == 0.0
+        assert (st2.distance, st2.speed, st2.v_h_cmd_m_s) == (st.distance, st.speed, 0.0)
 
 
 SIGN_CASES = [

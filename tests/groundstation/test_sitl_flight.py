@@ -2,8 +2,7 @@
 loop, stepped in lockstep with the ground station's own Pipeline and Link classes. The scripted
 pilot flies the leader straight and through gentle turns for 60 s; two followers fly by camera
 alone. Bar: every follower keeps its leader in sight the whole time (once it has found it: they
-start outside its field of view and search), and the distance error RMS is under 0.25 m. The
-first half is not met at the first corner (a strict xfail below, with the numbers)."""
+start outside its field of view and search), and the distance error RMS is under 0.25 m."""
 
 from __future__ import annotations
 
@@ -59,17 +58,14 @@ def test_two_followers_find_and_follow_the_leader_for_60_s(racetrack):
 
 @pytest.mark.slow
 @pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "at the racetrack's first corner (seed 1) the leader's image touches blimp 2's frame border "
-    "from 13.25 s (clipped: bearing only), so the range goes unobserved and the track's distance "
-    "drifts (sigma 0.03 -> 0.28 m; 1.71 m estimated vs 1.13 m true at 15.0 s); blimp 2 closes in, "
-    "the leader leaves its frame at 15.0 s and the track is invalid for 2.15 s. Seeds 1-20: 10 "
-    "keep sight throughout, 7 lose it ~2 s there, 3 lose it ~10 s with contacts (13 / 5 / 2 "
-    "before the dialect check moved the first arm by 30 ms)"))
 def test_two_followers_keep_the_leader_in_sight_the_whole_time(racetrack):
     """The issue's bar: from the moment both have found it, every follower keeps its leader
-    (role, and a valid camera track) the whole time, and nobody touches anybody. Not met
-    (the reason above): a strict xfail, so the day it holds this fails and the mark goes."""
+    (role, and a valid camera track) the whole time, and nobody touches anybody. It needs the
+    range gate (Formation.range_sigma_max_m): without it, at the first corner the leader's
+    image touches blimp 2's frame border (bearing only), the track's distance drifts (1.71 m
+    estimated vs 1.13 m true at 15.0 s, seed 1), blimp 2 closes in and loses the leader for
+    2.15 s; over seeds 1-20, 10 flights kept sight, 7 lost it ~2 s, 3 ~10 s with contacts.
+    With the gate: 20 of 20 keep sight, no contact."""
     samples, collisions, _, found = racetrack
     lost = [(s.t_s, k) for s in samples if s.t_s >= found for k in (2, 3)
             if s.roles[k] != Role.FOLLOWER or not s.valid[k] or s.follows[k] != 1]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -94,7 +95,7 @@ def test_the_trial_is_a_real_flight(trial):
 CSV_AGREE = [
     # (case, metric, absolute tolerance from the CSV's precision; 0: must be equal)
     ("completed", "completed", 0),
-    ("why_not", "why_not", 0),
+    ("why_not", "why_not", 0.1),   # its times printed to 0.1 s from times written to 1 ms
     ("switches", "switches", 0),
     ("acquired", "acquired_s", 1e-3),                  # times to 1 ms
     ("average_area", "average_area_m2", 1e-3),         # 0.05 mm position error on ~2 m sides
@@ -114,6 +115,11 @@ def test_csv_metrics_are_the_runners(trial, case, key, tol):
     ours = json.loads(res.out)
     if tol == 0:
         assert ours[key] == runner[key]
+    elif isinstance(runner[key], str):   # the same words, numbers within the tolerance
+        number = r"\d+(?:\.\d+)?"
+        assert re.sub(number, "#", ours[key]) == re.sub(number, "#", runner[key])
+        assert [float(x) for x in re.findall(number, ours[key])] == pytest.approx(
+            [float(x) for x in re.findall(number, runner[key])], abs=tol + 1e-9)
     else:
         assert ours[key] == pytest.approx(runner[key], abs=tol)
 
