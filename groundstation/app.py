@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import signal
 import struct
@@ -52,6 +53,7 @@ CAMERA_FROZEN_S = 1.0     # byte-identical frames for longer than this: a frozen
 FROZEN_SAMPLE_STRIDE = 8  # frames are compared on every 8th row and column (1/64 of the pixels)
 LINK_LOST_S = 3.0
 REBOOT_BACKSTEP_MS = 500  # BLIMP_STATE.time_boot_ms going back by more: the blimp restarted
+ARM_WINDOW_S = 5.0        # `--arm`: arm commands for this long after a blimp's dialect check
 REARM_TRY_S = 0.5         # after a reboot in flight: an arm command this often ...
 REARM_TIMEOUT_S = 10.0    # ... for at most this long
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -546,7 +548,10 @@ class GroundStation(DialectGate):
         self.stats = LoopStats()
         self.poses: dict[int, Pose] = {}   # ground truth for a scripted pilot, in simulation
         self.stop_event = asyncio.Event()
-        self.arm_until_s = 5.0 if arm else -1.0   # repeat the arm command while links come up
+        # `--arm`: each blimp is armed again each second, from its passed dialect check for
+        # ARM_WINDOW_S, until it reports armed; the operator's disarm sets this to -inf
+        self.arm_until_s = math.inf if arm else -1.0
+        self.checked_s: dict[int, float] = {}   # sysid -> when auto_arm_due first found it checked
 
     def now(self) -> float:
         return self.clock() - self.t0
@@ -682,7 +687,7 @@ class GroundStation(DialectGate):
                         link.send_heartbeat()
                         link.send_timesync(now)
                         link.send_ping(now)
-                        if now <= self.arm_until_s:
+                        if self.auto_arm_due(sysid, now):
                             self.send_arm(sysid, True)
                     next_hb = now + 1.0
                     if self.log:
@@ -702,6 +707,17 @@ class GroundStation(DialectGate):
                 self.log.packet(packet)
         self.stats.control_steps += 1
         return setpoints
+
+    def auto_arm_due(self, sysid: int, now: float) -> bool:
+        """`blimp-gs fly --arm`: whether to send blimp sysid the arm command again (once a
+        second): its dialect check passed at most ARM_WINDOW_S ago and it does not report
+        armed. A slow or lossy link may answer the version request late: the window starts
+        then, not at the ground station's start."""
+        if self.refused(sysid) or now > self.arm_until_s:
+            return False
+        since = self.checked_s.setdefault(sysid, now)
+        tel = self.pipeline.status[sysid].telemetry if sysid in self.pipeline.status else None
+        return now - since <= ARM_WINDOW_S and not (tel is not None and tel.armed)
 
     def send_setpoint(self, sysid: int, sp: Setpoint, now: float) -> None:
         link = self.links.get(sysid)

@@ -25,8 +25,12 @@ def _parser() -> argparse.ArgumentParser:
     src = fly.add_mutually_exclusive_group(required=True)
     src.add_argument("--swarm", metavar="FILE", help="swarm file (TOML)")
     src.add_argument("--sitl", metavar="N", type=int, help="local simulator with N blimps")
-    fly.add_argument("--tinted", action="store_true",
-                     help="with --sitl: the simulator draws whole envelopes in colour")
+    fly.add_argument("--livery", choices=("tinted", "band"), default="tinted",
+                     help="with --sitl: what the simulator paints (as its --livery): tinted "
+                          "(whole envelope in colour, the default) or band (colour band only, "
+                          "hidden from a follower straight behind its leader)")
+    fly.add_argument("--tinted", dest="livery", action="store_const", const="tinted",
+                     help=argparse.SUPPRESS)   # the default now; kept for old command lines
     fly.add_argument("--duration", type=float, default=None, metavar="S",
                      help="stop after S seconds (default: until Ctrl-C)")
     fly.add_argument("--log-dir", default="logs", metavar="DIR",
@@ -112,7 +116,7 @@ def _ui_args(p: argparse.ArgumentParser, default_on: bool = False) -> None:
 def _fly(args) -> int:
     try:
         cfg = load_swarm(args.swarm) if args.swarm else sitl_config(
-            args.sitl, tinted=args.tinted, mavlink_port_base=args.mavlink_port_base,
+            args.sitl, tinted=args.livery == "tinted", mavlink_port_base=args.mavlink_port_base,
             video_port_base=args.video_port_base)
     except (ConfigError, ValueError) as exc:
         print(f"blimp-gs: {exc}", file=sys.stderr)

@@ -253,7 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", default="line", choices=sorted(SCENARIOS))
     run.add_argument("--speedup", default="1", help="X simulated seconds per wall second, or max")
     run.add_argument("--radio", default="wifi", choices=sorted(RADIO_PRESETS))
-    run.add_argument("--livery", default="band", choices=["band", "tinted"])
+    run.add_argument("--livery", default="tinted", choices=["tinted", "band"],
+                     help="tinted: whole envelope in the identity colour (default); band: the "
+                          "colour band only, which a follower straight behind cannot see")
     run.add_argument("--aruco", action="store_true", help="ArUco markers on the bands")
     run.add_argument("--log", default=None, help="ground-truth CSV path")
     run.add_argument("--duration", type=float, default=math.inf,

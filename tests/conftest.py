@@ -94,3 +94,19 @@ def sitl_missing(*modules: str) -> str:
         return f"the SITL firmware library does not build: {str(exc)[:200]}"
     missing = missing_entry_points()
     return f"the SITL firmware lacks {missing}" if missing else ""
+
+
+def heartbeat_then_arm(conn, sysid: int, timeout_s: float) -> None:
+    """As a plain pymavlink ground station on `conn` (a mavutil connection): say hello, expect
+    blimp sysid's HEARTBEAT as an airship, arm it and expect MAV_RESULT_ACCEPTED."""
+    from pymavlink import mavutil
+
+    conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                            0, 0, 0)
+    hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout_s)
+    assert hb is not None and hb.get_srcSystem() == sysid
+    assert hb.type == mavutil.mavlink.MAV_TYPE_AIRSHIP
+    conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                               1, 0, 0, 0, 0, 0, 0)
+    ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=timeout_s)
+    assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED

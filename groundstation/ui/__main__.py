@@ -22,7 +22,10 @@ def parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--swarm", metavar="FILE", help="swarm file (TOML)")
     src.add_argument("--sitl", metavar="N", type=int, help="local `blimp-sitl run --blimps N`")
-    p.add_argument("--tinted", action="store_true", help="with --sitl: tinted envelopes")
+    p.add_argument("--livery", choices=("tinted", "band"), default="tinted",
+                   help="with --sitl: what the simulator paints (as blimp-sitl run --livery)")
+    p.add_argument("--tinted", dest="livery", action="store_const", const="tinted",
+                   help=argparse.SUPPRESS)   # the default now; kept for old command lines
     p.add_argument("--mavlink-port-base", type=int, default=14560,
                    help="with --sitl: blimp k at UDP base+k (as blimp-sitl run)")
     p.add_argument("--video-port-base", type=int, default=8600,
@@ -55,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.swarm:
             cfg = load_swarm(args.swarm)
         else:
-            cfg = sitl_ports(sitl_config(args.sitl, tinted=args.tinted),
+            cfg = sitl_ports(sitl_config(args.sitl, tinted=args.livery == "tinted"),
                              args.mavlink_port_base, args.video_port_base)
     except (ConfigError, ValueError) as exc:
         print(f"groundstation.ui: {exc}", file=sys.stderr)

@@ -274,3 +274,25 @@ def test_cli_fly_with_the_ui(tmp_path, capsys):
                "--log-dir", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "operator UI at http://127.0.0.1:" in out
+
+
+def test_arm_at_start_waits_for_the_dialect_check_and_stops_once_armed():
+    # `blimp-gs fly --arm`: blimp 1 answers its version request late (a lossy link) and is
+    # still armed after it; the repeats stop once it reports armed, or after ARM_WINDOW_S
+    from groundstation.app import ARM_WINDOW_S
+
+    cfg = sitl_config(2)
+    gs = GroundStation(cfg, links={}, cameras={}, arm=True)
+    assert not gs.auto_arm_due(1, 0.0) and not gs.auto_arm_due(1, 8.0)  # not checked yet
+    gs.compat[1] = gs.compat[2] = None                                  # checked at 9 s
+    assert gs.auto_arm_due(1, 9.0) and gs.auto_arm_due(2, 9.0)
+    gs.pipeline.on_telemetry(1, Telemetry(10.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, True, 3, 0))
+    gs.pipeline.on_telemetry(2, Telemetry(10.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 3, 0))
+    assert not gs.auto_arm_due(1, 10.0)                                 # armed: done
+    assert gs.auto_arm_due(2, 9.0 + ARM_WINDOW_S)                        # still trying ...
+    assert not gs.auto_arm_due(2, 9.1 + ARM_WINDOW_S)                    # ... for the window
+    gs2 = GroundStation(cfg, links={}, cameras={}, arm=True)
+    gs2.compat[1] = None
+    gs2.arm_until_s = -math.inf                                         # the operator disarmed
+    assert not gs2.auto_arm_due(1, 1.0)
+    assert not GroundStation(cfg, links={}, cameras={}).auto_arm_due(1, 1.0)  # no --arm

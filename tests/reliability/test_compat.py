@@ -34,6 +34,33 @@ def _flipped() -> bytes:
     return ours[:-1] + bytes([ours[-1] ^ 1])
 
 
+def check_outcome(compat: dict, taps: dict, alerts: list, reported: bytes | None) -> bool:
+    """What a dialect check over blimps 1 (ours) and 2 (reporting `reported`, None: its real
+    answer) must have done: both checked; blimp 1 flown and armed; blimp 2 the same when its
+    answer is ours, else refused (the INCOMPATIBLE alert says what to flash; no setpoint, no
+    arm). Returns True when blimp 2 was refused."""
+    assert compat == {1: None, 2: compat[2]}
+    assert taps[1].sent.get("BLIMP_SETPOINT", 0) > 20
+    assert taps[1].latest["BLIMP_STATE"].armed == 1
+    if reported is None:
+        assert compat[2] is None
+        assert taps[2].sent.get("BLIMP_SETPOINT", 0) > 20
+        assert taps[2].latest["BLIMP_STATE"].armed == 1
+        assert alerts == []
+        return False
+    # the proxy did alter the real answer the ground station saw
+    assert bytes(taps[2].latest["AUTOPILOT_VERSION"].flight_custom_version) != reported
+    text = compat[2]
+    assert text == mavlink_dialect.dialect_mismatch(list(reported), 2)
+    assert "make firmware" in text and "blimp-flash write" in text
+    assert [(a.sysid, a.text) for a in alerts] == [(2, text)]
+    # refused: the version request went out before the answer, nothing to fly it after
+    assert taps[2].sent.get("COMMAND_LONG", 0) >= 1
+    assert taps[2].sent.get("BLIMP_SETPOINT", 0) == 0
+    assert taps[2].latest["BLIMP_STATE"].armed == 0
+    return True
+
+
 CASES = [
     # (case, what the proxy makes blimp 2 report; None: the firmware's own answer)
     ("match", None),
@@ -49,26 +76,8 @@ def test_blimp_with_another_dialect_is_never_flown(case, reported):
         rewrite = {2: altered(reported)} if reported is not None else {}
         gs, taps = lockstep_gs(world, 2, rewrite)
         run_gs(world, gs, 4.0)
-        # blimp 1 is always ours: checked, flown, armed
-        assert gs.compat == {1: None, 2: gs.compat[2]}
-        assert taps[1].sent.get("BLIMP_SETPOINT", 0) > 20
-        assert taps[1].latest["BLIMP_STATE"].armed == 1
         alerts = [a for a in gs.pipeline.alerts(gs.now()) if a.kind is AlertKind.INCOMPATIBLE]
-        if reported is None:
-            assert gs.compat[2] is None
-            assert taps[2].sent.get("BLIMP_SETPOINT", 0) > 20
-            assert taps[2].latest["BLIMP_STATE"].armed == 1
-            assert alerts == []
+        if not check_outcome(gs.compat, taps, alerts, reported):
             return
-        # the proxy did alter the real answer the ground station saw
-        assert bytes(taps[2].latest["AUTOPILOT_VERSION"].flight_custom_version) != reported
-        text = gs.compat[2]
-        assert text == mavlink_dialect.dialect_mismatch(list(reported), 2)
-        assert "make firmware" in text and "blimp-flash write" in text
-        assert [(a.sysid, a.text) for a in alerts] == [(2, text)]
-        # refused: the version request went out before the answer, nothing to fly it after
-        assert taps[2].sent.get("COMMAND_LONG", 0) >= 1
-        assert taps[2].sent.get("BLIMP_SETPOINT", 0) == 0
-        assert taps[2].latest["BLIMP_STATE"].armed == 0
         gs.shutdown()                                  # the HOLD at shutdown is refused too
         assert taps[2].sent.get("BLIMP_SETPOINT", 0) == 0

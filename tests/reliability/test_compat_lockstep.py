@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import pytest
 
-import mavlink_dialect
 from groundstation.config import sitl_config
 from groundstation.lockstep import LockstepSession
 from groundstation.swarm import AlertKind
 from sitl.world import World
 
 from .conftest import Tap, needs_firmware
-from .test_compat import CASES, altered
+from .test_compat import CASES, altered, check_outcome
 
 pytestmark = needs_firmware
 
@@ -30,27 +29,10 @@ def test_lockstep_never_flies_a_blimp_with_another_dialect(case, reported):
             rewrite = altered(reported) if sysid == 2 and reported is not None else None
             link.transport = taps[sysid] = Tap(world.link(sysid), rewrite)
         session.run(4.0)
-        # blimp 1 is always ours: checked, flown, armed
-        assert session.compat == {1: None, 2: session.compat[2]}
-        assert taps[1].sent.get("BLIMP_SETPOINT", 0) > 20
-        assert taps[1].latest["BLIMP_STATE"].armed == 1
         alerts = [a for a in session.pipeline.alerts(session.now_s)
                   if a.kind is AlertKind.INCOMPATIBLE]
-        if reported is None:
-            assert session.compat[2] is None
-            assert taps[2].sent.get("BLIMP_SETPOINT", 0) > 20
-            assert taps[2].latest["BLIMP_STATE"].armed == 1
-            assert alerts == []
+        if not check_outcome(session.compat, taps, alerts, reported):
             return
-        assert bytes(taps[2].latest["AUTOPILOT_VERSION"].flight_custom_version) != reported
-        text = session.compat[2]
-        assert text == mavlink_dialect.dialect_mismatch(list(reported), 2)
-        assert "make firmware" in text and "blimp-flash write" in text
-        assert [(a.sysid, a.text) for a in alerts] == [(2, text)]
-        # refused: the version requests went out, nothing to fly it
-        assert taps[2].sent.get("COMMAND_LONG", 0) >= 1
-        assert taps[2].sent.get("BLIMP_SETPOINT", 0) == 0
-        assert taps[2].latest["BLIMP_STATE"].armed == 0
         session.arm_all(True)                          # an explicit arm is refused too
         session.hold_all()                             # and so is a HOLD
         world.step(0.5)

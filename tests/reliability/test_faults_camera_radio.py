@@ -233,9 +233,9 @@ def test_follower_camera_fault_it_searches_operator_alerted_rest_keep_formation(
     on the UI; when the camera is back, it re-acquires and the alert clears. Blimp 2 keeps a
     valid track the whole time and its distance error is that of the no-fault flight of the same
     seed: nothing couples the followers but contact, and there is none. Measured (seed 1): track
-    invalid at 16.05 s, alert at 17.05 s (stop) / 16.05 s (freeze), re-acquired at 26.9 s;
-    blimp 2's distance error RMS 0.077 m with and without the fault (0.061 m with another noise
-    draw of its camera: the comparison tells flights apart).
+    invalid at 16.05 s, alert at 17.05 s (stop) / 16.05 s (freeze), re-acquired at 26.6 s;
+    blimp 2's distance error RMS 0.077 m with and without the fault (0.072-0.096 m with other
+    noise draws of its camera: the comparison tells flights apart).
     Reproduce: .venv/bin/pytest -q tests/reliability/test_faults_camera_radio.py -k camera"""
     cfg = sitl_config(3, tinted=True)
     bridge_s = cfg.formation.track_bridge_s
@@ -342,9 +342,9 @@ def test_lossy_slow_radio_trips_no_failsafe_and_the_ground_station_shows_it(base
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "300 ms in the follower loops (camera -> ground station -> radio -> firmware) costs them "
-    "their phase margin: seed 1, 40 s: distance error RMS 0.56 / 0.49 m (0.08 / 0.07 m "
-    "without), tracks lost 0.7 s / 4.8 s, contacts 1-3 at 30.5 s (0.72 m/s) and 2-3 at "
-    "39.4 s (0.89 m/s); 30 % loss alone holds (test_radio_loss_alone_keeps_the_formation)"))
+    "their phase margin: seed 1, 40 s: distance error RMS 0.32 / 0.41 m (0.08 / 0.07 m "
+    "without), blimp 2's track lost 0.6 s after settling (blimp 3's none), no contact; 30 % "
+    "loss alone holds (test_radio_loss_alone_keeps_the_formation)"))
 def test_lossy_slow_radio_keeps_the_formation(baseline, lossy):
     """The formation as the no-fault flight keeps it: every follower keeps a valid track after
     SETTLE_S, its distance error RMS stays under the flight test's 0.25 m bar, no blimp touches
@@ -360,8 +360,8 @@ def test_lossy_slow_radio_keeps_the_formation(baseline, lossy):
 def test_radio_loss_alone_keeps_the_formation(baseline):
     """30 % frame loss without the added latency (wifi's 4 ms): the firmware flies the last
     setpoint it got, 50 ms old on average, so the formation holds: valid tracks throughout,
-    distance error RMS under 0.25 m, no contact. Measured (seed 1): RMS 0.13 / 0.10 m. (300 ms
-    latency alone: 0.97 / 0.46 m, tracks lost 9.6 s / 3.1 s: the latency does the damage.)"""
+    distance error RMS under 0.25 m, no contact. Measured (seed 1): RMS 0.12 / 0.10 m. (300 ms
+    latency alone: 0.60 / 0.33 m, tracks lost 0.10 s / 0.05 s: the latency does the damage.)"""
     f = fly(radio=dataclasses.replace(RADIO_PRESETS["wifi"], name="wifi-loss", loss=0.30))
     assert f.failsafe_bits == {} and f.rejected == {1: 0, 2: 0, 3: 0}
     for k in (2, 3):
@@ -373,8 +373,8 @@ def test_radio_loss_alone_keeps_the_formation(baseline):
 def test_link_quality_reads_the_delivery_ratio(lossy):
     """LinkStats.quality (received / (received + lost) over the last QUALITY_WINDOW_S) reads
     ~0.70 on a link that delivers 70 % of the messages: within 0.10, about 3 sigma of a 0.3
-    loss ratio over the ~150 radio frames of a 10 s window. (An average of 1 / (1 + gap) per
-    received message over-read this link at 0.83-0.92.)"""
+    loss ratio over the ~150 radio frames of a 10 s window. Measured (seed 1): 0.64-0.76. (An
+    average of 1 / (1 + gap) per received message over-read this link at 0.83-0.92.)"""
     for sysid, stats in lossy.link.items():
         assert stats.quality == pytest.approx(1.0 - LOSSY.loss, abs=2 * LOSS_MARGIN), \
             (sysid, stats.quality)

@@ -31,6 +31,7 @@ from groundstation.link import Link
 from groundstation.pilot import OperatorCommand, OperatorOutput
 from groundstation.swarm import AlertKind, Role
 from sitl.world import World
+from tests.conftest import heartbeat_then_arm
 from tests.sitl.conftest import altimeter_height_m
 
 from .conftest import Tap, needs_firmware
@@ -99,7 +100,7 @@ class Flight:
     """What GroundStation's three tasks do, in lockstep with the World: links (reopened when
     lost, in a thread as _links_task does, polled, trouble told), camera frames through
     process_frame, control at the configured rate, roles at 2 Hz, and each second heartbeat,
-    version request and, while arm_until_s lasts, arm. `watch(t, gs)` runs every tick."""
+    version request and, while auto_arm_due says so, arm. `watch(t, gs)` runs every tick."""
 
     def __init__(self, world, gs, cameras: bool = False, tick_s: float = 0.01, bridge=None):
         self.world, self.gs, self.cameras, self.tick_s, self.bridge = world, gs, cameras, tick_s, \
@@ -139,7 +140,7 @@ class Flight:
                     if sysid not in gs.compat:
                         gs.request_version(sysid)
                     link.send_heartbeat()
-                    if now <= gs.arm_until_s:
+                    if gs.auto_arm_due(sysid, now):
                         gs.send_arm(sysid, True)
                 self.next_hb += 1.0
             if watch is not None:
@@ -588,15 +589,7 @@ def test_sitl_run_serves_the_wired_port_on_a_pty(tmp_path):
         banner = [proc.stdout.readline() for _ in range(6)]
         assert f"blimp 2: wired serial {folder / 'blimp2'}" in "".join(banner), banner
         conn = mavutil.mavlink_connection(str(folder / "blimp2"), baud=57600, source_system=255)
-        conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS,
-                                mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=20)
-        assert hb is not None and hb.get_srcSystem() == 2
-        assert hb.type == mavutil.mavlink.MAV_TYPE_AIRSHIP
-        conn.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                   1, 0, 0, 0, 0, 0, 0)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=20)
-        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        heartbeat_then_arm(conn, 2, timeout_s=20)
         conn.close()
         conn = None
         key = tmp_path / "swarm.key"

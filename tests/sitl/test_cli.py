@@ -19,7 +19,7 @@ from .conftest import needs_firmware
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from tests.conftest import free_port_base
+from tests.conftest import free_port_base, heartbeat_then_arm
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -38,15 +38,7 @@ def test_run_serves_mavlink_and_video_and_stops_on_ctrl_c():
         assert f"http://127.0.0.1:{video_base + 2}/stream.mjpg" in "".join(banner)
         # A plain pymavlink client, no ground station of ours.
         conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{mav_base + 2}", source_system=255)
-        conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS,
-                                mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
-        assert hb is not None and hb.get_srcSystem() == 2
-        assert hb.type == mavutil.mavlink.MAV_TYPE_AIRSHIP
-        conn.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                   1, 0, 0, 0, 0, 0, 0)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
-        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        heartbeat_then_arm(conn, 2, timeout_s=10)
         conn.close()
         # A plain OpenCV client on the MJPEG stream.
         cap = cv2.VideoCapture(f"http://127.0.0.1:{video_base + 2}/stream.mjpg")
