@@ -101,6 +101,7 @@ class BlimpStatus:
     frame_sample: bytes | None = None   # sparse pixel sample of the last frame (frozen check)
     frozen_since_s: float | None = None  # time of the image the frames keep repeating
     search_height_m: float | None = None  # height held since the search began [m]
+    search_since_s: float | None = None   # when the search began
     frozen_frames: int = 0
 
 
@@ -239,7 +240,7 @@ class Pipeline:
         st.last_step_s = t_s
         tel = self.fresh_telemetry(sysid, t_s)
         if role is Role.LEADER:
-            st.following, st.search_height_m = 0, None
+            st.following, st.search_height_m, st.search_since_s = 0, None, None
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)
         est = self.estimate(sysid, target, t_s)
@@ -254,7 +255,7 @@ class Pipeline:
                                     leader_tel.height_m if leader_tel else None)
             st.follower, sp = follower_step(st.follower, self.cfg.gains, self.cfg.formation,
                                             sysid, inputs, dt, self.slot_bearing(sysid, target))
-            st.search_height_m = None
+            st.search_height_m = st.search_since_s = None
             return sp
         st.following = 0
         # Search level with whom it follows (its telemetry), else at the height where the search
@@ -262,10 +263,12 @@ class Pipeline:
         # searching blimp sank to the floor that way.
         if st.search_height_m is None and tel is not None:
             st.search_height_m = tel.height_m
+        if st.search_since_s is None:
+            st.search_since_s = t_s
         target_tel = self.fresh_telemetry(target, t_s) if target in self.status else None
         height = target_tel.height_m if target_tel is not None else st.search_height_m
         return search_setpoint(sysid, self.cfg.gains, self.cfg.formation, height,
-                               st.last_bearing.get(target, 1.0))
+                               st.last_bearing.get(target, 1.0), t_s - st.search_since_s)
 
     def slot_bearing(self, sysid: int, target: int) -> float:
         """psi_setpoint of eq (8) for this follower: 0 (the paper) when it is the only one of

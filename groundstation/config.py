@@ -63,6 +63,7 @@ class Gains:
     drag_n_per_m_s: float = 0.08        # linear drag, feeds the commanded speed forward
     force_x_max_n: float = 0.12
     search_torque_nm: float = 0.006     # yaw torque while SEARCHING (rotates in place)
+    search_backoff_n: float = 0.03      # backward force of a search's back-off (no turning)
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,13 @@ class Formation:
     # above this distance sigma the follower only turns toward the bearing
     range_sigma_max_m: float = 0.15
     search_timeout_s: float = 20.0      # a search this long raises the lost-leader alert
+    # Beyond the paper: a search that has turned this long without finding its target backs
+    # away for search_backoff_s, then turns again (and again every search_backoff_after_s): a
+    # target closer than the camera can see whole (under ~0.5 m) is never found by turning.
+    # As long as search_timeout_s: only a search the operator has been alerted to (12 s cut
+    # short designed searches that would have ended by turning)
+    search_backoff_after_s: float = 20.0
+    search_backoff_s: float = 3.0
     assistant_turn_rate_rad_s: float = 0.35  # switch assistant: commanded turn "sharp"
     assistant_hold_s: float = 1.0
 

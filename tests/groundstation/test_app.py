@@ -296,3 +296,26 @@ def test_arm_at_start_waits_for_the_dialect_check_and_stops_once_armed():
     gs2.arm_until_s = -math.inf                                         # the operator disarmed
     assert not gs2.auto_arm_due(1, 1.0)
     assert not GroundStation(cfg, links={}, cameras={}).auto_arm_due(1, 1.0)  # no --arm
+
+
+def test_the_pipeline_times_a_search_from_its_start():
+    # blimp 3 sees nothing from the start: it turns for search_backoff_after_s, then backs away;
+    # blimp 2 searches, finds the leader at 2 s, loses it at 6 s: its search clock restarts
+    cfg = sitl_config(3, formation=Formation(slot_bearing_rad=0.0, search_backoff_after_s=12.0))
+    pipe = Pipeline(cfg)
+    back = {2: [], 3: []}
+    for k in range(int(20.0 * 20)):
+        t = k / 20
+        seen = 2.0 <= t < 6.0
+        pipe.on_frame(2, t, leader_frame(cfg, 1.5, 0.0, seed=k) if seen else blank(seed=k))
+        pipe.on_frame(3, t, blank(seed=k))
+        sps = pipe.step(t)
+        for s in (2, 3):
+            if (pipe.swarm.role(s) is Role.SEARCHING and sps[s].force_x_n < 0.0
+                    and sps[s].torque_z_nm == 0.0):
+                back[s].append(t)
+    after = cfg.formation.search_backoff_after_s
+    assert back[3] and back[3][0] == pytest.approx(after, abs=0.06)
+    # blimp 2's track outlives its last frame by track_bridge_s: its search starts then
+    start_2 = 6.0 + cfg.formation.track_bridge_s
+    assert back[2] and back[2][0] == pytest.approx(start_2 + after, abs=0.15)

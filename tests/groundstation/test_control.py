@@ -198,6 +198,19 @@ def test_non_finite_inputs_give_hold_not_zero():
     assert search_setpoint(2, Gains(), Formation(), math.nan, 1.0).mode is SetpointMode.HOLD
 
 
+def test_a_long_search_backs_away_now_and_then():
+    # turning finds nothing closer than the camera can see whole: after search_backoff_after_s
+    # (12 s here) the search backs away for search_backoff_s (3 s) of every 12 s, not turning
+    g, f = Gains(), Formation(search_backoff_after_s=12.0, search_backoff_s=3.0)
+    for searched_s, backs in ((0.0, False), (11.9, False), (12.0, True), (14.9, True),
+                              (15.1, False), (23.9, False), (24.0, True), (27.1, False)):
+        sp = search_setpoint(3, g, f, 1.1, direction=0.2, searched_s=searched_s)
+        assert (sp.force_x_n < 0.0) is backs, searched_s
+        assert (sp.torque_z_nm == 0.0) is backs and sp.height_m == 1.1
+        if backs:
+            assert sp.force_x_n == -g.search_backoff_n
+
+
 def test_search_rotates_toward_the_last_bearing():
     g = Gains()
     left = search_setpoint(3, g, Formation(), 1.1, direction=-0.4)
