@@ -219,19 +219,7 @@ class Swarm:
             i = order.index(sysid)
             after = [order[(i + k) % len(order)] for k in range(1, len(order))]
             new = next((c for c in after if tracks is not None and tracks(c, sysid)), after[0])
-            self.s.leader = new
-            self.s.epoch = (self.s.epoch + 1) & 0xFFFF
-            self._clear(AlertKind.LEADER_SELECTION)
-            for other in order:
-                self._clear(AlertKind.LOST_LEADER, other)
-                if other == new:
-                    self.s.roles[other], self.s.follows[other] = Role.LEADER, 0
-                    self.s.search_since_s.pop(other, None)
-                else:
-                    self.s.roles[other], self.s.follows[other] = Role.SEARCHING, new
-                    self.s.search_since_s[other] = t_s
-            self.s.log.append(f"{t_s:.2f} leader {old} -> {new} (epoch {self.s.epoch}): "
-                              f"blimp {old} rebooted")
+            self._hand_over(t_s, new, old_follows=False, why=f": blimp {old} rebooted")
             text = (f"blimp {sysid} rebooted in flight: blimp {new} leads now; blimp {sysid} "
                     f"rejoins as a follower")
         elif sysid != old:
@@ -296,9 +284,16 @@ class Swarm:
                     f"choose another", t_s)
 
     def _a_switch(self, t_s: float, new: int) -> None:
-        old, new = self.s.leader, self.s.pending
+        new, self.s.pending = self.s.pending, 0
+        self._hand_over(t_s, new, old_follows=True)
+
+    def _hand_over(self, t_s: float, new: int, old_follows: bool, why: str = "") -> None:
+        """The lead passes to `new` (a new epoch). The old leader follows it at once when
+        old_follows (after a switch it sees it: mutual visibility), else searches for it; every
+        other blimp searches for it (the follow table turns a search that already sees the new
+        leader into following at the next tick)."""
+        old = self.s.leader
         self.s.leader = new
-        self.s.pending = 0
         self.s.epoch = (self.s.epoch + 1) & 0xFFFF
         self._clear(AlertKind.LEADER_SELECTION)
         for sysid in self.s.order:
@@ -306,16 +301,13 @@ class Swarm:
                 self.s.roles[sysid], self.s.follows[sysid] = Role.LEADER, 0
                 self.s.search_since_s.pop(sysid, None)
                 self._clear(AlertKind.LOST_LEADER, sysid)
-            elif sysid == old:
-                # it sees the new leader (mutual visibility): it follows at once
+            elif sysid == old and old_follows:
                 self.s.roles[sysid], self.s.follows[sysid] = Role.FOLLOWER, new
             else:
-                # the blimp not involved: follows if it already sees the new leader, else scans;
-                # the follow table decides at the next tick
                 self.s.roles[sysid], self.s.follows[sysid] = Role.SEARCHING, new
                 self.s.search_since_s[sysid] = t_s
                 self._clear(AlertKind.LOST_LEADER, sysid)
-        self.s.log.append(f"{t_s:.2f} leader {old} -> {new} (epoch {self.s.epoch})")
+        self.s.log.append(f"{t_s:.2f} leader {old} -> {new} (epoch {self.s.epoch}){why}")
 
     def _update_followers(self, t_s: float, sees: Sees, tracks: Tracks) -> None:
         for sysid in self.s.order:
