@@ -28,13 +28,20 @@ MAV_CMD_REQUEST_MESSAGE = 512
 QUALITY_WINDOW_S = 10.0   # LinkStats.quality: delivery ratio over this much of the past
 
 
+def _serial_parts(url: str) -> tuple[str, str] | None:
+    """(device, baud text) of a serial URL, unchecked; None for the network URLs."""
+    rest = url[len("serial:"):] if url.startswith("serial:") else url
+    device, _, rate = rest.partition(",")
+    return None if ":" in device or not device else (device, rate)
+
+
 def serial_device(url: str) -> tuple[str, int] | None:
     """(device, baud) when the URL names a serial device (/dev/ttyUSB0[,BAUD], COM3[,BAUD],
     serial:/dev/ttyUSB0[,BAUD]); None for the network URLs (SCHEME:HOST:PORT)."""
-    rest = url[len("serial:"):] if url.startswith("serial:") else url
-    device, _, rate = rest.partition(",")
-    if ":" in device or not device:
+    parts = _serial_parts(url)
+    if parts is None:
         return None
+    device, rate = parts
     try:
         return device, int(rate) if rate else 57600
     except ValueError:
@@ -116,9 +123,10 @@ class Link:
                  signing_key: bytes | None = None, loss_timeout_s: float = 3.0,
                  retry_s: float = 2.0, dialect=None, on_bytes=None):
         self.url = url
-        # the serial device named by the URL, else None (a bad baud rate fails at open())
-        self.device = url.removeprefix("serial:").partition(",")[0]
-        self.serial = ":" not in self.device and bool(self.device)
+        # a serial URL: its device (a bad baud rate fails at open(), not here)
+        parts = _serial_parts(url)
+        self.serial = parts is not None
+        self.device = parts[0] if parts is not None else url
         self.datagrams = url.startswith(("udp", "udpin:", "udpout:", "udpbcast:"))
         self.target_sysid = target_sysid
         self.gcs_sysid = gcs_sysid
