@@ -110,3 +110,16 @@ def heartbeat_then_arm(conn, sysid: int, timeout_s: float) -> None:
                                1, 0, 0, 0, 0, 0, 0)
     ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=timeout_s)
     assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+
+
+@pytest.fixture(scope="session")
+def image() -> bytes:
+    """The real STM32F405 image (`make fw-stm32`), built once per session (board, flash tests)."""
+    import shutil
+
+    from tools.flash.qemu import IMAGE, build_image
+
+    if shutil.which("arm-none-eabi-gcc") is None:
+        pytest.skip("arm-none-eabi-gcc missing: `tools/setup.sh debs cross` installs it")
+    build_image()
+    return IMAGE.read_bytes()

@@ -42,26 +42,28 @@ void board_clock_init(void)
     SYST_CSR = 7u;   /* enable, interrupt, core clock */
 }
 
-uint32_t board_cycles(void)
+/* The millisecond count and the SysTick value of one instant (read again if a tick came between). */
+static uint64_t systick_snapshot(uint32_t *val)
 {
     uint64_t ms1, ms2;
-    uint32_t val;
     do {
         ms1 = systick_ms;
-        val = SYST_CVR;
+        *val = SYST_CVR;
         ms2 = systick_ms;
     } while (ms1 != ms2);
-    return (uint32_t)ms1 * (systick_reload + 1u) + (systick_reload - val);
+    return ms1;
+}
+
+uint32_t board_cycles(void)
+{
+    uint32_t val;
+    uint64_t ms = systick_snapshot(&val);
+    return (uint32_t)ms * (systick_reload + 1u) + (systick_reload - val);
 }
 
 uint64_t hal_time_us(void)
 {
-    uint64_t ms1, ms2;
     uint32_t val;
-    do {
-        ms1 = systick_ms;
-        val = SYST_CVR;
-        ms2 = systick_ms;
-    } while (ms1 != ms2);
-    return ms1 * 1000u + (uint64_t)((systick_reload - val) / (BOARD_SYSCLK_HZ / 1000000u));
+    uint64_t ms = systick_snapshot(&val);
+    return ms * 1000u + (uint64_t)((systick_reload - val) / (BOARD_SYSCLK_HZ / 1000000u));
 }
