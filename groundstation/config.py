@@ -13,15 +13,14 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from blimpspec import identity as identity_table
+
 # Camera contract shared with the simulator: pinhole 320x240, horizontal field of view 70 deg.
 DEFAULT_IMAGE_SIZE_PX = (320, 240)
 DEFAULT_HFOV_RAD = math.radians(70.0)
 # Visual identity contract: the band's vertical extent is the envelope diameter D = 0.4 m.
 DEFAULT_L0_M = 0.4
 DEFAULT_ENVELOPE_LENGTH_M = 0.8
-# Saturated hues (OpenCV HSV, hue in [0, 180)) used when the simulator's table is unavailable.
-FALLBACK_HUES = (0, 60, 120, 30, 150, 90, 15, 105, 135, 45, 75, 165, 8, 52, 112, 142)
-FALLBACK_HUE_HALF_WIDTH = 6
 
 
 class ConfigError(ValueError):
@@ -466,25 +465,19 @@ def load_swarm(path: str | Path) -> SwarmConfig:
 # ---------------------------------------------------------------------------------------------
 
 def sitl_identity(sysid: int, tinted: bool = False, aruco: bool = False) -> Identity:
-    """The simulator's identity for `sysid` (sitl/identity.py when present, else our table);
-    `aruco`: the simulator draws markers (id = sysid) on the bands."""
+    """The simulator's identity for `sysid`, from the contract table both sides import
+    (blimpspec/identity.py); `aruco`: the simulator draws markers (id = sysid) on the bands. A
+    system id beyond the table has no colour the simulator paints: a ValueError says so."""
     marker = sysid if aruco and sysid < 50 else None
-    try:
-        from sitl import identity as table  # the simulator's contract table
-        return table_identity(table, sysid, tinted, marker)
-    except (ImportError, AttributeError, KeyError, TypeError, ValueError):
-        hue = FALLBACK_HUES[(sysid - 1) % len(FALLBACK_HUES)]
-        lo, hi = (hue - FALLBACK_HUE_HALF_WIDTH) % 180, (hue + FALLBACK_HUE_HALF_WIDTH) % 180
-        return Identity((lo, hi), marker, tinted=tinted)
-
-
-def table_identity(table: Any, sysid: int, tinted: bool = False,
-                   aruco_id: int | None = None) -> Identity:
-    """Read sitl.identity's entry for sysid (hue range, saturation and value floors)."""
-    lo, hi = table.hue_range(sysid)
-    return Identity((int(lo), int(hi)), aruco_id, float(getattr(table, "ARUCO_SIZE_M", 0.1)),
-                    int(getattr(table, "SAT_MIN", 110)), int(getattr(table, "VAL_MIN", 60)),
-                    tinted)
+    if sysid not in identity_table.IDENTITIES:
+        if marker is not None:
+            return Identity(None, marker, identity_table.ARUCO_SIZE_M, tinted=tinted)
+        raise ValueError(f"blimp {sysid} has no identity colour: blimpspec/identity.py defines "
+                         f"{len(identity_table.IDENTITIES)} (system ids 1.."
+                         f"{max(identity_table.IDENTITIES)})")
+    lo, hi = identity_table.hue_range(sysid)
+    return Identity((int(lo), int(hi)), marker, identity_table.ARUCO_SIZE_M,
+                    identity_table.SAT_MIN, identity_table.VAL_MIN, tinted)
 
 
 def sitl_config(n: int, host: str = "127.0.0.1", formation: Formation | None = None,

@@ -1,6 +1,6 @@
 """Per-blimp nose cameras: pinhole (default 320x240, 70 deg horizontal FOV) looking along body x,
 rendering the room (floor below the horizon, walls above) and the other blimps as in
-sitl/identity.py: each envelope is the exact perspective outline of its ellipsoid (the conic of
+blimpspec/identity.py: each envelope is the exact perspective outline of its ellipsoid (the conic of
 the tangent cone), the colour band is its front-facing surface quads, drawn far to near (painter's
 order) so nearer blimps occlude farther ones; then additive Gaussian image noise. The geometry of
 every (observer, target) pair is computed in one batch; only cv2 drawing calls are per pair.
@@ -14,7 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sitl import identity as ident
+from blimpspec import identity as ident
 from sitl.params import CameraParams
 
 _SHIFT = 4                      # cv2 sub-pixel bits for drawing

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from blimpspec import truth as truth_format
 from sitl import metrics
 from sitl.log import TruthLog
 
@@ -234,7 +235,7 @@ class TrialTruthLog(TruthLog):
 
     def __init__(self, path, world):
         super().__init__(path, world)
-        self._f.write(f"# camera_x_m={float(world.params.camera.position_m[0])!r}\n")
+        self._f.write(truth_format.camera_line(world.params.camera.position_m[0]))
 
     def poses(self, time_us: int) -> None:
         w = self._world
@@ -243,8 +244,7 @@ class TrialTruthLog(TruthLog):
             p = w.pose(k + 1)
             vals = [*p["position_m"], p["roll_rad"], p["pitch_rad"], p["yaw_rad"],
                     *p["velocity_m_s"], *p["rate_rad_s"], *w.af.rotor_state[k]]
-            lines.append(f"pose,{int(time_us)},{w.sysids[k]},"
-                         + ",".join(repr(float(v)) for v in vals) + "\n")
+            lines.append(truth_format.pose_line(time_us, w.sysids[k], vals, exact=True))
         self._f.write("".join(lines))
 
 

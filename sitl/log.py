@@ -1,7 +1,8 @@
 """Ground-truth log of a World (poses, velocities, rotor states, collisions) as one CSV file, for
 metrics and plots; the ground station's control path never reads it. Values are written with a
 fixed format from simulated state only (no wall-clock time), so a lockstep run gives the same
-bytes at any speed-up (DESIGN.md contract 5). Rows: `pose,...` and `collision,...` (see HEADER).
+bytes at any speed-up (DESIGN.md contract 5). Rows: `pose,...` and `collision,...`
+(the format: blimpspec/truth.py).
 """
 
 from __future__ import annotations
@@ -10,12 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from blimpspec.truth import HEADER, pose_line
 from sitl.frames import quat_to_euler
-
-HEADER = ("# blimp-sitl ground truth; world NED (origin at a floor corner), body FRD, SI, rad\n"
-          "# pose,time_us,sysid,x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad,vn_m_s,ve_m_s,vd_m_s,"
-          "p_rad_s,q_rad_s,r_rad_s,rotor0,rotor1,rotor2,rotor3\n"
-          "# collision,time_us,sysid,other,speed_m_s\n")
 
 
 class TruthLog:
@@ -34,8 +31,7 @@ class TruthLog:
                                af.rotor_state], axis=1)
         lines = []
         for k in range(af.n):
-            vals = ",".join(f"{v:.6f}" for v in rows[k])
-            lines.append(f"pose,{time_us},{self._world.sysids[k]},{vals}\n")
+            lines.append(pose_line(time_us, self._world.sysids[k], rows[k]))
         self._f.write("".join(lines))
 
     def collisions(self, events) -> None:

@@ -1,40 +1,17 @@
 """Ground truth for the UI's top view, in simulation only: follows the CSV that
-`blimp-sitl run --log FILE` writes (sitl/log.py: `pose,time_us,sysid,x,y,z,roll,pitch,yaw,...`,
-world NED, origin at a floor corner) and keeps the newest pose of each blimp. Display only: the
-control path never reads it (DESIGN.md). Reads are non-blocking and tolerate a file that does
-not exist yet, grows, or is restarted.
+`blimp-sitl run --log FILE` writes (the format of blimpspec/truth.py: `pose,time_us,sysid,x,y,
+z,roll,pitch,yaw,...`, world NED, origin at a floor corner) and keeps the newest pose of each
+blimp. Display only: the control path never reads it (DESIGN.md). Reads are non-blocking and
+tolerate a file that does not exist yet, grows, or is restarted.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
+from blimpspec.truth import TruthPose, parse_pose
+
 MAX_READ_BYTES = 1 << 20      # per poll; the newest poses are what matters
-
-
-@dataclass(frozen=True)
-class TruthPose:
-    time_us: int
-    north_m: float
-    east_m: float
-    height_m: float            # above the floor (-z)
-    yaw_rad: float
-    rotor: tuple[float, ...]   # rotor states (lagged thrust), [-1, 1]
-
-
-def parse_pose(line: str) -> tuple[int, TruthPose] | None:
-    """One `pose,...` row -> (sysid, pose); None for any other or a malformed row."""
-    parts = line.strip().split(",")
-    if len(parts) < 19 or parts[0] != "pose":
-        return None
-    try:
-        t_us, sysid = int(parts[1]), int(parts[2])
-        x, y, z, yaw = float(parts[3]), float(parts[4]), float(parts[5]), float(parts[8])
-        rotor = tuple(float(v) for v in parts[15:19])
-    except ValueError:
-        return None
-    return sysid, TruthPose(t_us, x, y, -z, yaw, rotor)
 
 
 class TruthTail:
@@ -70,7 +47,7 @@ class TruthTail:
         if skip_first and lines:
             lines.pop(0)
         for line in lines:
-            got = parse_pose(line)
-            if got is not None:
-                self.poses[got[0]] = got[1]
+            pose = parse_pose(line)
+            if pose is not None:
+                self.poses[pose.sysid] = pose
         return self.poses

@@ -1,4 +1,4 @@
-"""The nose camera against paper eq (1) and the visual identity contract (sitl/identity.py): the
+"""The nose camera against paper eq (1) and the visual identity contract (blimpspec/identity.py): the
 band's vertical extent l_f = f * D / depth at several distances, bearings and headings, its centre
 on the pinhole projection (eqs 2-3), occlusion by a nearer blimp, the field-of-view edges, the
 band hidden end-on, image noise, the identity table and the optional ArUco marker.
@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sitl import identity as ident
+from blimpspec import identity as ident
 from sitl.camera import Cameras
 from sitl.frames import euler_to_quat, quat_to_rotmat
 from sitl.params import CameraParams

@@ -10,7 +10,8 @@ import math
 import pytest
 
 from groundstation.ui.state import place_formation
-from groundstation.ui.truth import TruthTail, parse_pose
+from blimpspec.truth import parse_pose
+from groundstation.ui.truth import TruthTail
 
 
 @pytest.mark.parametrize("tracks, yaw, want", [

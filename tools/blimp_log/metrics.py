@@ -11,7 +11,6 @@ Either way the course (waypoints_ne) comes from <name>.json beside it.
 
 from __future__ import annotations
 
-import csv
 import importlib
 import json
 import math
@@ -21,11 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import mavlink_dialect
+from blimpspec.truth import parse_camera_x, parse_pose
 from tools.blimp_log.reader import NOT_A_TLOG, ReadReport, TlogReader
 
 MAV_COMP_ID_LOG = 155          # the estimate records' component (groundstation/app.py)
 _VALID = re.compile(r"^v_(\d+)_(\d+)$")
-_CAMERA = re.compile(r"^#\s*camera_x_m=([-+0-9.eE]+)\s*$")
 
 
 class MetricsUnavailable(RuntimeError):
@@ -91,20 +90,16 @@ def read_truth(path: Path) -> tuple[dict[int, dict[int, tuple[float, float, floa
     the camera mount from a `# camera_x_m=` line (None when the file has none)."""
     poses: dict[int, dict[int, tuple[float, float, float]]] = {}
     camera_x = None
-    with open(path, newline="", encoding="ascii", errors="replace") as f:
+    with open(path, encoding="ascii", errors="replace") as f:
         for line in f:
             if line.startswith("#"):
-                if m := _CAMERA.match(line):
-                    camera_x = float(m.group(1))
+                mount = parse_camera_x(line)
+                camera_x = mount if mount is not None else camera_x
                 continue
-            row = next(csv.reader([line]))
-            if len(row) < 9 or row[0] != "pose":
-                continue
-            try:
-                poses.setdefault(int(row[1]), {})[int(row[2])] = (
-                    float(row[3]), float(row[4]), float(row[8]))
-            except ValueError:
-                continue
+            pose = parse_pose(line)
+            if pose is not None:
+                poses.setdefault(pose.time_us, {})[pose.sysid] = (pose.north_m, pose.east_m,
+                                                                  pose.yaw_rad)
     return poses, camera_x
 
 

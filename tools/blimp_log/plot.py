@@ -8,7 +8,6 @@ are decimated past MAX_POINTS, so memory stays bounded on any log.
 
 from __future__ import annotations
 
-import csv
 import re
 from array import array
 from collections import defaultdict
@@ -16,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from blimpspec.truth import parse_pose
 from tools.blimp_log.reader import TlogReader
 
 MAX_POINTS = 200_000
@@ -98,20 +98,17 @@ HANDLERS = {"BLIMP_STATE": _state, "ATTITUDE": _attitude, "DISTANCE_SENSOR": _di
 
 
 def read_truth(path: Path, c: Collected) -> None:
-    """`pose,time_us,sysid,x_m,y_m,...` rows of blimp-sitl's truth CSV; others are skipped."""
+    """`pose` rows of blimp-sitl's truth CSV (blimpspec/truth.py); others are skipped."""
     rows: dict[int, tuple[array, array, array]] = {}
-    with open(path, newline="", encoding="ascii", errors="replace") as f:
-        for row in csv.reader(line for line in f if not line.startswith("#")):
-            if len(row) < 6 or row[0] != "pose":
+    with open(path, encoding="ascii", errors="replace") as f:
+        for line in f:
+            pose = parse_pose(line)
+            if pose is None:
                 continue
-            try:
-                t_s, sysid = int(row[1]) / 1e6, int(row[2])
-                x, y = float(row[3]), float(row[4])
-            except ValueError:
-                continue
-            tr = rows.setdefault(sysid, (array("d"), array("d"), array("d")))
+            tr = rows.setdefault(pose.sysid, (array("d"), array("d"), array("d")))
             if len(tr[0]) < MAX_POINTS:
-                tr[0].append(t_s), tr[1].append(x), tr[2].append(y)
+                tr[0].append(pose.time_us / 1e6), tr[1].append(pose.north_m)
+                tr[2].append(pose.east_m)
     c.truth = rows
     c.truth_note = f"ground truth from {path.name}" if rows else f"{path.name} holds no poses"
 

@@ -1,4 +1,5 @@
-"""Visual identity contract between the simulator's camera and the ground station's detector.
+"""Visual identity contract between the simulator's camera and the ground station's detector
+(both import it from here: blimpspec/).
 
 Every blimp's envelope is a light-grey ellipsoid (length 0.8 m, diameter D = 0.4 m). Around its
 middle runs a ring-shaped colour band (0.12 m wide along the body axis) in the blimp's identity
