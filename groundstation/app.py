@@ -16,7 +16,8 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +25,15 @@ import cv2
 import numpy as np
 
 import mavlink_dialect
+from groundstation import formation
 from groundstation.config import SwarmConfig
 from groundstation.control import (
-    FollowerInputs,
     FollowerState,
     Setpoint,
-    follower_step,
     hold_setpoint,
-    search_setpoint,
 )
 from groundstation.estimate import Tracker, TrackEstimate, TrackParams
+from groundstation.events import AlertCleared, AlertRaised, EventStream
 from groundstation.pilot import (
     ManualInput,
     OperatorCommand,
@@ -56,7 +56,7 @@ REBOOT_BACKSTEP_MS = 500  # BLIMP_STATE.time_boot_ms going back by more: the bli
 ARM_WINDOW_S = 5.0        # `--arm`: arm commands for this long after a blimp's dialect check
 REARM_TRY_S = 0.5         # after a reboot in flight: an arm command this often ...
 REARM_TIMEOUT_S = 10.0    # ... for at most this long
-MAV_CMD_COMPONENT_ARM_DISARM = 400
+STRICT_ENV = "BLIMP_GS_STRICT"   # "1": a controller exception is raised, not held (the tests)
 
 
 @dataclass(frozen=True)
@@ -89,10 +89,7 @@ class BlimpStatus:
     """Everything the pipeline knows about one blimp (for control, logs and the UI)."""
     sysid: int
     telemetry: Telemetry | None = None
-    follower: FollowerState = field(default_factory=FollowerState)
-    following: int = 0                  # whose track the follower PIDs were last run on
-    last_step_s: float | None = None
-    last_bearing: dict[int, float] = field(default_factory=dict)
+    slot: formation.SlotState = field(default_factory=formation.SlotState)  # formation.py
     last_detections: list[Detection] = field(default_factory=list)
     frames: int = 0
     bad_frames: int = 0
@@ -100,16 +97,15 @@ class BlimpStatus:
     setpoint: Setpoint | None = None
     frame_sample: bytes | None = None   # sparse pixel sample of the last frame (frozen check)
     frozen_since_s: float | None = None  # time of the image the frames keep repeating
-    search_height_m: float | None = None  # height held since the search began [m]
-    search_since_s: float | None = None   # when the search began
     frozen_frames: int = 0
+    controller_error: str | None = None  # the last step's exception, while it keeps failing
 
 
 class Pipeline:
     """One swarm's ground-station logic, stepped with time passed in."""
 
     def __init__(self, cfg: SwarmConfig, track_params: TrackParams | None = None,
-                 stick_scale: StickScale | None = None):
+                 stick_scale: StickScale | None = None, strict: bool | None = None):
         self.cfg = cfg
         f = cfg.formation
         params = track_params or TrackParams(bridge_s=f.track_bridge_s)
@@ -119,7 +115,8 @@ class Pipeline:
                                           [o.sysid for o in cfg.blimps if o.sysid != b.sysid],
                                           params)
                          for b in cfg.blimps}
-        self.swarm = Swarm(cfg.order, cfg.initial_leader, f.search_timeout_s)
+        self.events = EventStream()          # what happens, typed (groundstation/events.py)
+        self.swarm = Swarm(cfg.order, cfg.initial_leader, f.search_timeout_s, self.events)
         self.assistant = SwitchAssistant(f.assistant_turn_rate_rad_s, hold_s=f.assistant_hold_s)
         self.status = {b.sysid: BlimpStatus(b.sysid) for b in cfg.blimps}
         self.incompatible: dict[int, str] = {}   # sysid -> what to flash (docs/dialect.md)
@@ -128,6 +125,10 @@ class Pipeline:
         self.scale = stick_scale or StickScale(force_x_max_n=cfg.gains.force_x_max_n)
         self.last_command = OperatorCommand()
         self.now_s = 0.0
+        # a controller exception is raised (tests: BLIMP_GS_STRICT=1) or counted and alerted
+        self.strict = strict if strict is not None else os.environ.get(STRICT_ENV) == "1"
+        self.controller_errors = 0
+        self._own_alert_keys: dict[tuple[AlertKind, int], Alert] = {}
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -181,7 +182,7 @@ class Pipeline:
                 or tel.time_boot_ms + REBOOT_BACKSTEP_MS >= prev.time_boot_ms):
             return False
         self.reboots[sysid] = self.reboots.get(sysid, 0) + 1
-        st.follower, st.following, st.last_step_s = FollowerState(), 0, None
+        st.slot = replace(st.slot, follower=FollowerState(), following=0, last_step_s=None)
         self.swarm.rejoin(sysid, tel.t_s, lambda o, g: self.has_track(o, g, tel.t_s))
         return True
 
@@ -210,6 +211,10 @@ class Pipeline:
         """Roles, the switch and one setpoint per blimp at time t_s."""
         self.now_s = t_s
         out = operator or OperatorOutput(OperatorCommand())
+        if out.cancel_switch:
+            self.swarm.cancel_switch(t_s)
+        if out.ignore_proposal:
+            self.assistant.ignore(t_s)
         if out.accept_proposal:
             proposal = self.assistant.accept(t_s)
             if proposal is not None:
@@ -226,68 +231,70 @@ class Pipeline:
         setpoints = {}
         for sysid in self.cfg.order:
             try:
-                sp = self._setpoint(sysid, t_s, out.command)
-            except (ValueError, ArithmeticError):
+                sp = self._setpoint(sysid, t_s, out.command).finite()
+                self.status[sysid].controller_error = None
+            except Exception as exc:
+                # never a silent HOLD: counted, raised where strict (the tests), else HOLD with
+                # the CONTROLLER_ERROR alert standing until a step succeeds
+                self.controller_errors += 1
+                self.status[sysid].controller_error = f"{type(exc).__name__}: {exc}"
+                if self.strict:
+                    raise
                 sp = hold_setpoint(sysid)
             self.status[sysid].setpoint = sp
             setpoints[sysid] = sp
+        self._note_alerts(t_s)
         return setpoints
 
     def _setpoint(self, sysid: int, t_s: float, command: OperatorCommand) -> Setpoint:
+        """The leader's from the operator's sticks; every other blimp's from the formation."""
         st = self.status[sysid]
-        role = self.swarm.role(sysid)
-        dt = 0.0 if st.last_step_s is None else t_s - st.last_step_s
-        st.last_step_s = t_s
-        tel = self.fresh_telemetry(sysid, t_s)
-        if role is Role.LEADER:
-            st.following, st.search_height_m, st.search_since_s = 0, None, None
+        if self.swarm.role(sysid) is Role.LEADER:
+            st.slot = formation.leader_state(st.slot, t_s)
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)
-        est = self.estimate(sysid, target, t_s)
-        if est is not None and est.valid:
-            st.last_bearing[target] = est.bearing_rad
-        if role is Role.FOLLOWER and est is not None and est.valid:
-            if st.following != target:
-                st.follower, st.following, dt = FollowerState(), target, 0.0  # fresh loops
-            leader_tel = self.fresh_telemetry(target, t_s)
-            inputs = FollowerInputs(est, tel.height_m if tel else None,
-                                    tel.pitch_rad if tel else 0.0,
-                                    leader_tel.height_m if leader_tel else None)
-            st.follower, sp = follower_step(st.follower, self.cfg.gains, self.cfg.formation,
-                                            sysid, inputs, dt, self.slot_bearing(sysid, target))
-            st.search_height_m = st.search_since_s = None
-            return sp
-        st.following = 0
-        # Search level with whom it follows (its telemetry), else at the height where the search
-        # began: a height target re-read from the altimeter every step holds nothing, and a
-        # searching blimp sank to the floor that way.
-        if st.search_height_m is None and tel is not None:
-            st.search_height_m = tel.height_m
-        if st.search_since_s is None:
-            st.search_since_s = t_s
+        tel = self.fresh_telemetry(sysid, t_s)
         target_tel = self.fresh_telemetry(target, t_s) if target in self.status else None
-        height = target_tel.height_m if target_tel is not None else st.search_height_m
-        return search_setpoint(sysid, self.cfg.gains, self.cfg.formation, height,
-                               st.last_bearing.get(target, 1.0), t_s - st.search_since_s)
+        inputs = formation.SlotInputs(
+            following=self.swarm.role(sysid) is Role.FOLLOWER, target=target,
+            track=self.estimate(sysid, target, t_s),
+            own_height_m=tel.height_m if tel else None,
+            own_pitch_rad=tel.pitch_rad if tel else 0.0,
+            target_height_m=target_tel.height_m if target_tel else None,
+            slot_bearing_rad=self.slot_bearing(sysid, target))
+        st.slot, sp = formation.step(st.slot, self.cfg.gains, self.cfg.formation, sysid, inputs,
+                                     t_s)
+        return sp
 
     def slot_bearing(self, sysid: int, target: int) -> float:
-        """psi_setpoint of eq (8) for this follower: 0 (the paper) when it is the only one of
-        its leader, else its slot +s, -s, +2s, ... by its rank in the swarm order."""
-        f = self.cfg.formation
-        mates = [s for s in self.cfg.order if s != target and self.swarm.follows(s) == target]
-        if len(mates) < 2 or f.slot_bearing_rad == 0.0:
-            return f.psi_setpoint_rad
-        rank = mates.index(sysid)
-        side = 1.0 if rank % 2 == 0 else -1.0
-        return f.psi_setpoint_rad + side * f.slot_bearing_rad * (rank // 2 + 1)
+        """psi_setpoint of eq (8) for this follower (formation.slot_bearing)."""
+        return formation.slot_bearing(self.cfg.formation, self.cfg.order, self.swarm.s.follows,
+                                      sysid, target)
+
+    def _note_alerts(self, t_s: float) -> None:
+        """Events for the pipeline's own alerts (the swarm emits its own): raised when one
+        appears, cleared when it is gone."""
+        now = {(a.kind, a.sysid): a for a in self._own_alerts(t_s)}
+        for key, alert in now.items():
+            if key not in self._own_alert_keys:
+                self.events.emit(AlertRaised(t_s, alert.kind, alert.sysid, alert.text))
+        for key, alert in self._own_alert_keys.items():
+            if key not in now:
+                self.events.emit(AlertCleared(t_s, alert.kind, alert.sysid, alert.text))
+        self._own_alert_keys = now
 
     # -- views ---------------------------------------------------------------------------------
 
     def alerts(self, t_s: float) -> list[Alert]:
-        """The swarm's alerts plus a lost camera (no frame for CAMERA_LOST_S: its blimp
+        """The swarm's alerts plus the pipeline's own (_own_alerts)."""
+        return self.swarm.alerts() + self._own_alerts(t_s)
+
+    def _own_alerts(self, t_s: float) -> list[Alert]:
+        """A blimp of another dialect, a lost camera (no frame for CAMERA_LOST_S: its blimp
         cannot see, so it searches), a frozen one (the same image for over CAMERA_FROZEN_S:
-        it searches too) and a lost link (no telemetry for LINK_LOST_S)."""
-        out = self.swarm.alerts()
+        it searches too), a lost link (no telemetry for LINK_LOST_S) and a controller that
+        raised (the blimp holds)."""
+        out = []
         for sysid, text in self.incompatible.items():
             out.append(Alert(AlertKind.INCOMPATIBLE, sysid, text, 0.0))
         for sysid, st in self.status.items():
@@ -308,6 +315,10 @@ class Pipeline:
                 since = tel.t_s if tel is not None else 0.0
                 text = f"blimp {sysid}: no telemetry" + (f" ({problem})" if problem else "")
                 out.append(Alert(AlertKind.LINK_LOST, sysid, text, since))
+            if st.controller_error is not None:
+                out.append(Alert(AlertKind.CONTROLLER_ERROR, sysid,
+                                 f"blimp {sysid}: controller error ({st.controller_error}): "
+                                 f"holding", t_s))
         return out
 
     def operator_view(self, t_s: float, poses: dict[int, Pose] | None = None) -> OperatorView:
@@ -330,8 +341,10 @@ class CameraReader(threading.Thread):
     keeps only the newest frame. A dead or missing camera is retried every retry_s; the event
     loop only ever looks at `latest()` and never waits on it."""
 
-    def __init__(self, source: str, retry_s: float = 2.0, timeout_ms: int = 3000):
+    def __init__(self, source: str, retry_s: float = 2.0, timeout_ms: int = 3000,
+                 clock: Callable[[], float] = time.monotonic):
         super().__init__(daemon=True, name=f"camera {source}")
+        self.clock = clock                 # capture times in the ground station's clock
         # a dead camera is an alert (Pipeline.alerts), not a line on stderr every retry
         os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         cv2.setLogLevel(2)  # errors only (OpenCV log levels: 0 silent .. 6 verbose)
@@ -371,7 +384,7 @@ class CameraReader(threading.Thread):
                     break
                 with self._lock:
                     self.seq += 1
-                    self._latest = (self.seq, time.monotonic(), frame)
+                    self._latest = (self.seq, self.clock(), frame)
                 if pace:
                     self._stop.wait(pace)
             cap.release()
@@ -481,14 +494,222 @@ class EstimateRecorder:
         return out
 
 
-class DialectGate:
-    """The connect-time dialect check (docs/dialect.md), for a ground station that holds `links`
-    (sysid -> Link), `compat` (sysid -> None when the dialect matches, else the mismatch text)
-    and `pipeline`: a blimp not known to match is never sent a setpoint or an arm."""
+# The schedule (DESIGN.md contract 9): GroundStation.tick(now) is the whole per-step schedule;
+# the asyncio runner (run), the lockstep simulation (sitl/lockstep.py) and the tests call it.
+TICK_S = 0.004              # the asyncio runner calls tick() this often
+ROLES_PERIOD_S = 0.5        # BLIMP_SWARM_ROLE to every blimp
+HEARTBEAT_PERIOD_S = 1.0    # HEARTBEAT, latency probe, version request, auto-arm, log flush
+FORCE_DISARM = 21196.0      # MAVLink's "force" magic for param2 of COMPONENT_ARM_DISARM
+ESTOP_REPEATS_S = (0.0, 0.05, 0.15, 0.4)   # every e-stop disarm is sent again (UDP may drop one)
 
-    links: dict
-    compat: dict[int, str | None]
-    pipeline: Pipeline
+MessageHandler = Callable[[int, Any, float], None]   # (sysid, pymavlink message, now)
+
+
+class GroundStation:
+    """The running ground station: links, cameras, the pipeline and the session log, stepped by
+    `tick(now)`, the whole schedule in one function (DESIGN.md contract 9): links (reopened when
+    lost, polled, messages dispatched through one table), camera frames, and at the control rate
+    the operator, the pipeline, setpoints, roles (2 Hz), and each second heartbeats, the latency
+    probe, version requests and auto-arming. `run()` calls it from asyncio; the lockstep
+    simulation calls it with the World's time. `operator` is any OperatorSource (ManualInput,
+    what the UI and a keyboard feed, by default); `operator_sees()` is what the operator sees of
+    the room (in simulation the ground truth; the control path never reads it)."""
+
+    def __init__(self, cfg: SwarmConfig, operator: OperatorSource | None = None,
+                 log_dir: str | Path | None = None, links: dict | None = None,
+                 cameras: dict | None = None, clock: Callable[[], float] = time.monotonic,
+                 arm: bool = False, log: SessionLog | None = None,
+                 log_clock: Callable[[], float] | None = None, console: bool = True,
+                 operator_sees: Callable[[], dict[int, Pose]] | None = None,
+                 strict: bool | None = None):
+        from groundstation.link import Link  # pymavlink import kept out of Pipeline users
+
+        self.cfg = cfg
+        self.pipeline = Pipeline(cfg, strict=strict)
+        self.operator = operator or ManualInput()
+        self.clock = clock
+        self.t0 = clock()
+        self.log = log if log is not None else (SessionLog(log_dir) if log_dir is not None
+                                                else None)
+        self.log_clock = log_clock         # Unix seconds for log stamps (None: the wall clock)
+        self.console = console             # notices also go to stderr
+        self.operator_sees = operator_sees or dict
+        self.estimates = (EstimateRecorder(mavlink_dialect.load(), cfg.gcs_sysid)
+                          if self.log else None)
+        on_bytes = self._log_packet if self.log else None
+        self.links = links if links is not None else {
+            b.sysid: Link(b.mavlink_url, b.sysid, cfg.gcs_sysid, cfg.signing_key,
+                          on_bytes=on_bytes) for b in cfg.blimps}
+        for link in self.links.values():
+            if link.on_bytes is None:
+                link.on_bytes = on_bytes
+        self.cameras = cameras if cameras is not None else {
+            b.sysid: CameraReader(b.camera, clock=clock) for b in cfg.blimps}
+        self._frame_seq: dict[int, int] = {}
+        self._setpoint_seq = {b.sysid: 0 for b in cfg.blimps}
+        self._opening: set[int] = set()
+        self._link_said: dict[int, str | None] = {}  # the link trouble last told (note_link)
+        self.rearm: dict[int, tuple[float, float]] = {}  # rebooted blimp -> (since, last try)
+        self.notices: list[str] = []       # what notify() told the operator, with times
+        # connect-time compatibility check (docs/dialect.md): sysid -> None (dialect matches)
+        # or the mismatch text; a blimp not known to match is never sent a setpoint or an arm
+        self.compat: dict[int, str | None] = {}
+        self.stats = LoopStats()
+        self.stop_event = asyncio.Event()
+        # `--arm`: each blimp is armed when its dialect check passes and again each second for
+        # ARM_WINDOW_S until it reports armed; the operator's disarm sets this to -inf
+        self.arm_until_s = math.inf if arm else -1.0
+        self.checked_s: dict[int, float] = {}   # sysid -> when its dialect check first passed
+        self.control_period_s = 1.0 / cfg.formation.control_rate_hz
+        self._next_control_s = 0.0
+        self._next_roles_s = 0.0
+        self._next_heartbeat_s = 0.0
+        self._estop_due: list[float] = []
+        self._loop: asyncio.AbstractEventLoop | None = None   # set while run() runs
+        d = mavlink_dialect.load()
+        self._arm_cmd = d.MAV_CMD_COMPONENT_ARM_DISARM
+        # the one dispatch table on message type: what the station itself needs; subscribe()
+        # adds more (the UI: battery, heartbeats, status texts, command acks)
+        self._handlers: dict[str, list[MessageHandler]] = {
+            "BLIMP_STATE": [self._on_state], "AUTOPILOT_VERSION": [self._on_version]}
+        # after each control step: hook(now, setpoints) (the lockstep simulation samples there)
+        self.control_hooks: list[Callable[[float, dict[int, Setpoint]], None]] = []
+
+    def now(self) -> float:
+        return self.clock() - self.t0
+
+    def subscribe(self, msg_type: str, handler: MessageHandler) -> None:
+        """Call handler(sysid, msg, now) for every message of this type (pymavlink's name, e.g.
+        "SYS_STATUS") that blimp sysid sends about itself."""
+        self._handlers.setdefault(msg_type, []).append(handler)
+
+    # -- the schedule ------------------------------------------------------------------------
+
+    def tick(self, now: float | None = None) -> None:
+        """One step of the whole schedule at session time `now` (default: now())."""
+        now = self.now() if now is None else now
+        for sysid, link in self.links.items():
+            if sysid not in self._opening and link.needs_reopen(now):
+                self._reopen(sysid, link, now)
+            for msg in link.poll(now):
+                self.on_message(sysid, msg, now)
+            self.note_link(sysid, link)
+        for sysid, cam in self.cameras.items():
+            got = cam.latest()
+            if got is None or got[0] == self._frame_seq.get(sysid):
+                continue
+            seq, captured, frame = got
+            self._frame_seq[sysid] = seq
+            self.process_frame(sysid, seq, frame, captured - self.t0, now)
+        while self._estop_due and now >= self._estop_due[0]:
+            self._estop_due.pop(0)
+            self._disarm_all(force=True)
+        if now + 1e-9 >= self._next_control_s:
+            self._next_control_s += self.control_period_s
+            if self._next_control_s < now:      # fell behind (a stalled real-time loop)
+                self._next_control_s = now + self.control_period_s
+            self._control_step(now)
+
+    def _control_step(self, now: float) -> None:
+        out = self.operator.poll(self.pipeline.operator_view(now, self.operator_sees()))
+        self._operator_actions(out, now)
+        setpoints = self.pipeline.step(now, out)
+        for sysid, sp in setpoints.items():
+            self.send_setpoint(sysid, sp, now)
+        if now >= self._next_roles_s:
+            self.send_roles(now)
+            self._next_roles_s = now + ROLES_PERIOD_S
+        if now >= self._next_heartbeat_s:
+            for sysid, link in self.links.items():
+                if sysid not in self.compat:
+                    self.request_version(sysid)
+                link.send_heartbeat()
+                link.send_ping(now)
+                if self.auto_arm_due(sysid, now):
+                    self.send_arm(sysid, True)
+            self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
+            if self.log:
+                self.log.flush()
+        if self.estimates is not None:     # every control step: eqs 1-3 estimates, leader
+            for packet in self.estimates.packets(self.pipeline, now, _ms(now)):
+                self._log_packet(packet)
+        self.stats.control_steps += 1
+        for hook in self.control_hooks:
+            hook(now, setpoints)
+
+    def _operator_actions(self, out: OperatorOutput, now: float) -> None:
+        """What the operator asked of the links: arm/disarm, the emergency stop."""
+        for sysid, arm, force in out.arm:
+            if not arm:
+                self.arm_until_s = -math.inf     # a disarm ends `--arm`'s re-arming
+            if sysid == 0:
+                for s in self.cfg.order:
+                    self.send_arm(s, arm, force)
+            elif sysid in self.links:
+                self.send_arm(sysid, arm, force)
+        if out.estop:
+            self.arm_until_s = -math.inf
+            self.notify("EMERGENCY STOP: disarming every blimp")
+            self._estop_due = [now + at for at in ESTOP_REPEATS_S[1:]]
+            self._disarm_all(force=True)
+
+    def _disarm_all(self, force: bool) -> None:
+        for sysid in self.cfg.order:
+            self.send_arm(sysid, False, force)
+
+    def _reopen(self, sysid: int, link, now: float) -> None:
+        """Open a link again: in a thread while run() runs (a serial open or TCP connect may
+        block), else at once. A failure is told (note_link) and retried after the link's
+        retry_s. Link.open counts reconnections."""
+        if self._loop is not None:
+            self._opening.add(sysid)
+            self._loop.create_task(self._reopen_async(sysid, link, now))
+            return
+        try:
+            link.open(now)
+        except Exception:  # noqa: BLE001 - a dead link is retried, never fatal
+            link.stats.connected = False
+        self.note_link(sysid, link)
+
+    async def _reopen_async(self, sysid: int, link, now: float) -> None:
+        try:
+            await asyncio.to_thread(link.open, now)
+        except Exception:  # noqa: BLE001 - a dead link is retried, never fatal
+            link.stats.connected = False
+        finally:
+            self._opening.discard(sysid)
+            self.note_link(sysid, link)
+
+    # -- messages ------------------------------------------------------------------------------
+
+    def on_message(self, sysid: int, msg: Any, now: float) -> None:
+        """One received message, dispatched by type (the one string comparison, at the edge)
+        when blimp sysid sent it about itself; a malformed one is counted, never raised."""
+        self.stats.messages += 1
+        try:
+            if msg.get_srcSystem() != sysid:
+                return
+            for handler in self._handlers.get(msg.get_type(), ()):
+                handler(sysid, msg, now)
+        except (AttributeError, TypeError, ValueError):
+            self.stats.bad_messages += 1
+
+    def _on_state(self, sysid: int, msg: Any, now: float) -> None:
+        tel = telemetry_from_state(msg, now)
+        st = self.pipeline.status.get(sysid)
+        was_armed = bool(st and st.telemetry and st.telemetry.armed)
+        if self.pipeline.on_telemetry(sysid, tel):
+            self._rebooted(sysid, was_armed, now)
+        if sysid in self.rearm:
+            self._rearm_step(sysid, tel, now)
+
+    def _on_version(self, sysid: int, msg: Any, now: float) -> None:
+        was_refused = self.refused(sysid)
+        if self.check_version(sysid, msg) is None and was_refused \
+                and sysid not in self.checked_s and sysid not in self.rearm:
+            self.checked_s[sysid] = now
+            if now <= self.arm_until_s:          # `--arm`: arm it now (and each second)
+                self.send_arm(sysid, True)
 
     def request_version(self, sysid: int) -> None:
         """Ask a blimp for AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE), repeated each second
@@ -515,79 +736,14 @@ class DialectGate:
         """Not flown: no AUTOPILOT_VERSION yet, or one from another dialect."""
         return sysid not in self.compat or self.compat[sysid] is not None
 
-
-class GroundStation(DialectGate):
-    """The running ground station: links, cameras, the pipeline and the session log in one
-    asyncio loop. `operator` is any OperatorSource (ManualInput for the UI by default)."""
-
-    def __init__(self, cfg: SwarmConfig, operator: OperatorSource | None = None,
-                 log_dir: str | Path | None = None, links: dict | None = None,
-                 cameras: dict | None = None, clock=time.monotonic, arm: bool = False):
-        from groundstation.link import Link  # pymavlink import kept out of Pipeline users
-
-        self.cfg = cfg
-        self.pipeline = Pipeline(cfg)
-        self.operator = operator or ManualInput()
-        self.clock = clock
-        self.t0 = clock()
-        self.log = SessionLog(log_dir) if log_dir is not None else None
-        self.estimates = (EstimateRecorder(mavlink_dialect.load(), cfg.gcs_sysid)
-                          if self.log else None)
-        on_bytes = self.log.packet if self.log else None
-        self.links = links if links is not None else {
-            b.sysid: Link(b.mavlink_url, b.sysid, cfg.gcs_sysid, cfg.signing_key,
-                          on_bytes=on_bytes) for b in cfg.blimps}
-        self.cameras = cameras if cameras is not None else {
-            b.sysid: CameraReader(b.camera) for b in cfg.blimps}
-        self._frame_seq = {s: 0 for s in self.cameras}
-        self._setpoint_seq = {b.sysid: 0 for b in cfg.blimps}
-        self._opening: set[int] = set()
-        self._link_said: dict[int, str | None] = {}  # the link trouble last told (note_link)
-        self.rearm: dict[int, tuple[float, float]] = {}  # rebooted blimp -> (since, last try)
-        self.events: list[str] = []        # what notify() told the operator, with times
-        # connect-time compatibility check (docs/dialect.md): sysid -> None (dialect matches)
-        # or the mismatch text; a blimp not known to match is never sent a setpoint or an arm
-        self.compat: dict[int, str | None] = {}
-        self.stats = LoopStats()
-        self.poses: dict[int, Pose] = {}   # ground truth for a scripted pilot, in simulation
-        self.stop_event = asyncio.Event()
-        # `--arm`: each blimp is armed again each second, from its passed dialect check for
-        # ARM_WINDOW_S, until it reports armed; the operator's disarm sets this to -inf
-        self.arm_until_s = math.inf if arm else -1.0
-        self.checked_s: dict[int, float] = {}   # sysid -> when auto_arm_due first found it checked
-
-    def now(self) -> float:
-        return self.clock() - self.t0
-
-    # -- tasks -----------------------------------------------------------------------------------
-
-    async def _links_task(self) -> None:
-        while not self.stop_event.is_set():
-            now = self.now()
-            for sysid, link in self.links.items():
-                if sysid not in self._opening and link.needs_reopen(now):
-                    self._opening.add(sysid)
-                    asyncio.get_running_loop().create_task(self._reopen(sysid, link, now))
-                for msg in link.poll(now):
-                    self._on_message(sysid, msg, now)
-                self.note_link(sysid, link)
-            await asyncio.sleep(0.005)
-
-    async def _reopen(self, sysid: int, link, now: float) -> None:
-        """Open a link in a thread (a serial open or TCP connect may block); a failure is told
-        (note_link) and retried after the link's retry_s. Link.open counts reconnections."""
-        try:
-            await asyncio.to_thread(link.open, now)
-        except Exception:  # noqa: BLE001 - a dead link is retried, never fatal
-            link.stats.connected = False
-        finally:
-            self._opening.discard(sysid)
-            self.note_link(sysid, link)
+    # -- the operator's console ------------------------------------------------------------------
 
     def notify(self, text: str) -> None:
-        """A line for the operator: stderr (the console of `blimp-gs fly`) and self.events."""
-        self.events.append(f"{self.now():.2f} {text}")
-        print(f"blimp-gs: {text}", file=sys.stderr, flush=True)
+        """A line for the operator: self.notices and, with `console`, stderr (the console of
+        `blimp-gs fly`)."""
+        self.notices.append(f"{self.now():.2f} {text}")
+        if self.console:
+            print(f"blimp-gs: {text}", file=sys.stderr, flush=True)
 
     def note_link(self, sysid: int, link) -> None:
         """Tell the operator once when a link's trouble changes (Link.last_error: a serial port
@@ -603,6 +759,8 @@ class GroundStation(DialectGate):
         else:
             self.pipeline.link_problems[sysid] = problem
             self.notify(f"blimp {sysid}: {problem}; retrying every {link.retry_s:g} s")
+
+    # -- reboots and arming ----------------------------------------------------------------------
 
     def _rebooted(self, sysid: int, was_armed: bool, now: float) -> None:
         """A blimp restarted in flight (Pipeline.on_telemetry has already put it back in the
@@ -631,86 +789,6 @@ class GroundStation(DialectGate):
             self.rearm[sysid] = (since, now)
             self.send_arm(sysid, True)
 
-    def _on_message(self, sysid: int, msg: Any, now: float) -> None:
-        self.stats.messages += 1
-        try:
-            kind = msg.get_type()  # the one string comparison, at the edge
-            if kind == "BLIMP_STATE" and msg.get_srcSystem() == sysid:
-                tel = telemetry_from_state(msg, now)
-                st = self.pipeline.status.get(sysid)
-                was_armed = bool(st and st.telemetry and st.telemetry.armed)
-                if self.pipeline.on_telemetry(sysid, tel):
-                    self._rebooted(sysid, was_armed, now)
-                if sysid in self.rearm:
-                    self._rearm_step(sysid, tel, now)
-            elif kind == "AUTOPILOT_VERSION" and msg.get_srcSystem() == sysid:
-                self.check_version(sysid, msg)
-        except (AttributeError, TypeError, ValueError):
-            self.stats.bad_messages += 1
-
-    async def _vision_task(self) -> None:
-        while not self.stop_event.is_set():
-            for sysid, cam in self.cameras.items():
-                got = cam.latest()
-                if got is None or got[0] == self._frame_seq[sysid]:
-                    continue
-                seq, captured, frame = got
-                self._frame_seq[sysid] = seq
-                self.process_frame(sysid, seq, frame, captured - self.t0)
-            await asyncio.sleep(0.004)
-
-    def process_frame(self, sysid: int, seq: int, frame: Any, captured_s: float) -> None:
-        """One frame through the pipeline; nothing a frame contains can raise out of here."""
-        t = self.now()
-        try:
-            if not isinstance(frame, np.ndarray) or frame.ndim != 3:
-                self.stats.bad_frames += 1
-                frame = None
-            dets = self.pipeline.on_frame(sysid, t, frame)
-            self.stats.frames += 1
-            if self.log:
-                self.log.frame(sysid, seq, t, captured_s, dets)
-        except Exception:  # noqa: BLE001 - one bad frame must not stop the swarm
-            self.stats.errors += 1
-
-    async def _control_task(self) -> None:
-        period = 1.0 / self.cfg.formation.control_rate_hz
-        next_hb = next_role = 0.0
-        while not self.stop_event.is_set():
-            now = self.now()
-            try:
-                self.control_once(now)
-                if now >= next_role:
-                    self.send_roles(now)
-                    next_role = now + 0.5
-                if now >= next_hb:
-                    for sysid, link in self.links.items():
-                        if sysid not in self.compat:
-                            self.request_version(sysid)
-                        link.send_heartbeat()
-                        link.send_timesync(now)
-                        link.send_ping(now)
-                        if self.auto_arm_due(sysid, now):
-                            self.send_arm(sysid, True)
-                    next_hb = now + 1.0
-                    if self.log:
-                        self.log.flush()
-            except Exception:  # noqa: BLE001 - keep flying on a bug in one step
-                self.stats.errors += 1
-            await asyncio.sleep(max(0.0, period - (self.now() - now)))
-
-    def control_once(self, now: float) -> dict[int, Setpoint]:
-        view = self.pipeline.operator_view(now, self.poses)
-        out = self.operator.poll(view)
-        setpoints = self.pipeline.step(now, out)
-        for sysid, sp in setpoints.items():
-            self.send_setpoint(sysid, sp, now)
-        if self.log and self.estimates:        # every control step: eqs 1-3 estimates, leader
-            for packet in self.estimates.packets(self.pipeline, now, int(now * 1000)):
-                self.log.packet(packet)
-        self.stats.control_steps += 1
-        return setpoints
-
     def auto_arm_due(self, sysid: int, now: float) -> bool:
         """`blimp-gs fly --arm`: whether to send blimp sysid the arm command again (once a
         second): its dialect check passed at most ARM_WINDOW_S ago and it does not report
@@ -722,6 +800,8 @@ class GroundStation(DialectGate):
         tel = self.pipeline.status[sysid].telemetry if sysid in self.pipeline.status else None
         return now - since <= ARM_WINDOW_S and not (tel is not None and tel.armed)
 
+    # -- sending ---------------------------------------------------------------------------------
+
     def send_setpoint(self, sysid: int, sp: Setpoint, now: float) -> None:
         link = self.links.get(sysid)
         if link is None or self.refused(sysid):
@@ -732,24 +812,67 @@ class GroundStation(DialectGate):
             int(now * 1000) & 0xFFFFFFFF, sysid, 1, int(sp.mode), sp.force_x_n, sp.force_z_n,
             sp.torque_z_nm, sp.pitch_rad, sp.height_m, self._setpoint_seq[sysid]))
 
-    def send_arm(self, sysid: int, arm: bool) -> None:
-        """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM to one blimp."""
+    def send_arm(self, sysid: int, arm: bool, force: bool = False) -> None:
+        """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM to one blimp (an arm only once it passed
+        the dialect check; `force` a disarm even in flight)."""
         link = self.links.get(sysid)
         if link is not None and not (arm and self.refused(sysid)):
             link.send(link.dialect.MAVLink_command_long_message(
-                sysid, 1, MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0))
+                sysid, 1, self._arm_cmd, 0, 1.0 if arm else 0.0,
+                FORCE_DISARM if force and not arm else 0.0, 0, 0, 0, 0, 0))
 
     def send_roles(self, now: float) -> None:
         fields_ = self.pipeline.role_message_fields(int(now * 1000))
         for link in self.links.values():
             link.send(link.dialect.MAVLink_blimp_swarm_role_message(**fields_))
 
+    def hold_all(self) -> None:
+        """HOLD to every blimp (hold the current height)."""
+        for sysid in self.cfg.order:
+            self.send_setpoint(sysid, hold_setpoint(sysid), self.now())
+
+    def _log_packet(self, data: bytes) -> None:
+        if self.log is not None:
+            self.log.packet(data, self.log_clock() if self.log_clock is not None else None)
+
+    # -- frames ----------------------------------------------------------------------------------
+
+    def process_frame(self, sysid: int, seq: int, frame: Any, captured_s: float,
+                      now: float | None = None) -> None:
+        """One frame (captured at session time captured_s; None: the camera gave none) through
+        the pipeline; nothing a frame contains can raise out of here (a pipeline bug is counted,
+        and raised where the pipeline is strict)."""
+        t = self.now() if now is None else now
+        try:
+            if frame is not None and not (isinstance(frame, np.ndarray) and frame.ndim == 3):
+                self.stats.bad_frames += 1
+                frame = None
+            dets = self.pipeline.on_frame(sysid, captured_s, frame)
+            self.stats.frames += 1
+            if self.log:
+                self.log.frame(sysid, seq, t, captured_s, dets)
+        except Exception:
+            self.stats.errors += 1
+            if self.pipeline.strict:
+                raise
+
     # -- run -------------------------------------------------------------------------------------
+
+    async def _schedule_task(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                self.tick()
+            except Exception:  # noqa: BLE001 - keep flying on a bug in one step
+                self.stats.errors += 1
+                if self.pipeline.strict:
+                    raise
+            await asyncio.sleep(TICK_S)
 
     async def run(self, duration_s: float | None = None) -> LoopStats:
         """Fly until stop_event (Ctrl-C / SIGTERM in the main thread) or duration_s; then send
         HOLD to every blimp, stop the cameras and close the log."""
         loop = asyncio.get_running_loop()
+        self._loop = loop
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 try:
@@ -759,8 +882,7 @@ class GroundStation(DialectGate):
         for cam in self.cameras.values():
             if isinstance(cam, threading.Thread) and not cam.is_alive():
                 cam.start()
-        tasks = [asyncio.create_task(t()) for t in (self._links_task, self._vision_task,
-                                                     self._control_task)]
+        task = asyncio.create_task(self._schedule_task())
         try:
             if duration_s is None:
                 await self.stop_event.wait()
@@ -771,7 +893,8 @@ class GroundStation(DialectGate):
                     pass
         finally:
             self.stop_event.set()
-            await asyncio.gather(*tasks, return_exceptions=True)
+            await asyncio.gather(task, return_exceptions=True)
+            self._loop = None
             self.shutdown()
             if threading.current_thread() is threading.main_thread():
                 for sig in (signal.SIGINT, signal.SIGTERM):
@@ -795,3 +918,8 @@ class GroundStation(DialectGate):
         if self.log:
             self.log.close()
 
+
+def _ms(now: float) -> int:
+    """Session time in whole milliseconds (through whole microseconds, so a lockstep time of
+    k us gives k // 1000 exactly)."""
+    return int(round(now * 1e6)) // 1000

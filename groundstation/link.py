@@ -121,8 +121,11 @@ class Link:
 
     def __init__(self, url: str, target_sysid: int, gcs_sysid: int = 255,
                  signing_key: bytes | None = None, loss_timeout_s: float = 3.0,
-                 retry_s: float = 2.0, dialect=None, on_bytes=None):
+                 retry_s: float = 2.0, dialect=None, on_bytes=None, opener=None):
         self.url = url
+        # opener(url, gcs_sysid) -> transport (default open_transport; the lockstep simulation
+        # opens a World pipe)
+        self.opener = opener or open_transport
         # a serial URL: its device (a bad baud rate fails at open(), not here)
         parts = _serial_parts(url)
         self.serial = parts is not None
@@ -170,7 +173,7 @@ class Link:
         self._last_open_try = now_s
         self.close()
         try:
-            transport = open_transport(self.url, self.gcs_sysid)
+            transport = self.opener(self.url, self.gcs_sysid)
         except (OSError, ValueError) as exc:
             self.stats.connected = False
             self.stats.open_failures += 1

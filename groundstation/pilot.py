@@ -64,9 +64,16 @@ class OperatorView:
 
 @dataclass(frozen=True)
 class OperatorOutput:
+    """What the operator asked for at one control step: the leader's sticks, and one-shot
+    requests (the swarm's: a new leader, cancel a pending switch, accept or ignore the switch
+    assistant's proposal; the links': arm/disarm, the emergency stop)."""
     command: OperatorCommand
     leader_request: int = 0       # a blimp to make leader, 0 for none
     accept_proposal: bool = False
+    cancel_switch: bool = False
+    ignore_proposal: bool = False
+    arm: tuple[tuple[int, bool, bool], ...] = ()   # (sysid or 0 for all, arm, force)
+    estop: bool = False           # disarm every blimp at once (and again), sticks to zero
 
 
 class OperatorSource(Protocol):
@@ -74,8 +81,9 @@ class OperatorSource(Protocol):
 
 
 class ManualInput:
-    """What the web UI feeds: the latest sticks (dead-man: zero once they are older than
-    deadman_s, e.g. keys released or page hidden) and one-shot leader requests."""
+    """What a person feeds, through the web UI or a keyboard: the latest sticks (dead-man: zero
+    once they are older than deadman_s, e.g. keys released or page hidden) and one-shot
+    requests, taken at the next control step."""
 
     def __init__(self, deadman_s: float = 0.5):
         self.deadman_s = deadman_s
@@ -83,6 +91,10 @@ class ManualInput:
         self._stamp_s = -math.inf
         self._request = 0
         self._accept = False
+        self._cancel = False
+        self._ignore = False
+        self._arm: list[tuple[int, bool, bool]] = []
+        self._estop = False
 
     def set_sticks(self, t_s: float, forward: float = 0.0, vertical: float = 0.0,
                    yaw: float = 0.0) -> None:
@@ -95,11 +107,28 @@ class ManualInput:
     def accept_proposal(self) -> None:
         self._accept = True
 
+    def ignore_proposal(self) -> None:
+        self._ignore = True
+
+    def cancel_switch(self) -> None:
+        self._cancel = True
+
+    def arm(self, sysid: int, arm: bool, force: bool = False) -> None:
+        """Arm or disarm one blimp (sysid 0: every blimp); `force` disarms even in flight."""
+        self._arm.append((sysid, arm, force))
+
+    def emergency_stop(self) -> None:
+        """Disarm every blimp now; the sticks go to zero."""
+        self._estop = True
+        self._command, self._stamp_s = OperatorCommand(), -math.inf
+
     def poll(self, view: OperatorView) -> OperatorOutput:
         live = view.t_s - self._stamp_s <= self.deadman_s
         out = OperatorOutput(self._command if live else OperatorCommand(), self._request,
-                             self._accept)
-        self._request, self._accept = 0, False
+                             self._accept, self._cancel, self._ignore, tuple(self._arm),
+                             self._estop)
+        self._request, self._accept, self._cancel, self._ignore = 0, False, False, False
+        self._arm, self._estop = [], False
         return out
 
 
@@ -113,6 +142,8 @@ class PilotParams:
     yaw_deadband_rad: float = 0.05
     slow_heading_error_rad: float = 0.8  # no forward stick beyond this heading error
     arrive_radius_m: float = 0.6
+    # no forward or yaw stick before this session time (the followers form up meanwhile)
+    start_hold_s: float = 0.0
     height_m: float = 1.2
     height_gain_per_m: float = 2.0
     climb_damping_s: float = 1.5
@@ -164,6 +195,8 @@ class ScriptedPilot:
         target = OperatorCommand()
         if seen is not None and seen.leader in seen.poses:
             target, request = self._decide(seen)
+            if seen.t_s < self.p.start_hold_s:
+                target = OperatorCommand(0.0, target.vertical, 0.0)
         self._sticks = self._slew(target, dt)
         return OperatorOutput(self._sticks, request)
 

@@ -10,15 +10,25 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
+from enum import Enum
 
+import mavlink_dialect
+from groundstation.events import (
+    AlertCleared,
+    AlertRaised,
+    EventStream,
+    Rebooted,
+    SearchEnded,
+    SearchStarted,
+    SwarmEvent,
+    SwitchCancelled,
+    Switched,
+    SwitchRefused,
+    SwitchRequested,
+)
 
-class Role(IntEnum):
-    """BLIMP_ROLE of the dialect."""
-    IDLE = 0
-    LEADER = 1
-    FOLLOWER = 2
-    SEARCHING = 3
+# BLIMP_ROLE of the dialect (IDLE, LEADER, FOLLOWER, SEARCHING)
+Role = mavlink_dialect.int_enum("BLIMP_ROLE", "Role", __name__)
 
 
 class Side(Enum):
@@ -35,6 +45,7 @@ class AlertKind(Enum):
     LINK_LOST = "link_lost"                 # no telemetry from a blimp
     INCOMPATIBLE = "incompatible"           # firmware built from another dialect: not flown
     REBOOTED = "rebooted"                   # restarted in flight: re-armed, rejoining
+    CONTROLLER_ERROR = "controller_error"   # a blimp's setpoint step raised: it holds
 
 
 @dataclass(frozen=True)
@@ -89,7 +100,6 @@ class SwarmState:
     epoch: int = 0
     search_since_s: dict[int, float] = field(default_factory=dict)
     alerts: dict[tuple[AlertKind, int], Alert] = field(default_factory=dict)
-    log: list[str] = field(default_factory=list)
 
 
 # -- the leader-switch table: (phase, event, guard, action, next phase); first match wins ------
@@ -159,12 +169,16 @@ def follow_next(role: Role, has_track: bool, seen: bool) -> Role:
 
 
 class Swarm:
-    """Roles, the leader switch and the searches of one swarm."""
+    """Roles, the leader switch and the searches of one swarm. What happens is emitted as typed
+    events (groundstation/events.py) into `events` (its own stream unless one is given)."""
 
-    def __init__(self, order: tuple[int, ...], leader: int, search_timeout_s: float = 20.0):
+    def __init__(self, order: tuple[int, ...], leader: int, search_timeout_s: float = 20.0,
+                 events: EventStream | None = None):
         if leader not in order:
             raise ValueError(f"leader {leader} is not in the swarm {order}")
         self.search_timeout_s = search_timeout_s
+        self.events = events if events is not None else EventStream()
+        self._t_s = 0.0                     # time of the call being handled (for events)
         roles = {s: (Role.LEADER if s == leader else Role.SEARCHING) for s in order}
         follows = {s: (0 if s == leader else leader) for s in order}
         self.s = SwarmState(order, leader, roles, follows)
@@ -191,15 +205,29 @@ class Swarm:
     def alerts(self) -> list[Alert]:
         return list(self.s.alerts.values())
 
+    def search_since(self, sysid: int) -> float | None:
+        """When blimp sysid's search began (None unless it searches)."""
+        return self.s.search_since_s.get(sysid) if self.s.roles[sysid] is Role.SEARCHING \
+            else None
+
+    def log_lines(self) -> list[str]:
+        """The swarm's log: switches, searches and reboots, each rendered as one line."""
+        return [e.render() for e in self.events if e.in_log]
+
+    def _emit(self, event: SwarmEvent) -> None:
+        self.events.emit(event)
+
     # -- events ----------------------------------------------------------------------------------
 
     def request_switch(self, new_leader: int, t_s: float, source: str = "operator") -> str:
         """The operator (or the turn rule, or an accepted assistant proposal) asks for a new
         leader. Returns the action taken."""
+        self._t_s = t_s
         self.s.pending_source = source
         return self._dispatch(Event.REQUEST, t_s, new_leader, None)
 
     def cancel_switch(self, t_s: float) -> str:
+        self._t_s = t_s
         return self._dispatch(Event.CANCEL, t_s, 0, None)
 
     def rejoin(self, sysid: int, t_s: float, tracks: Tracks | None = None) -> int:
@@ -211,6 +239,7 @@ class Swarm:
         a switch. A pending switch to or from it is cancelled. Returns the leader now."""
         if sysid not in self.s.order:
             raise ValueError(f"blimp {sysid} is not in the swarm {self.s.order}")
+        self._t_s = t_s
         old, order = self.s.leader, self.s.order
         if self.s.phase is Phase.PENDING and (sysid == old or self.s.pending == sysid):
             self._a_cancel(t_s, 0)
@@ -219,7 +248,7 @@ class Swarm:
             i = order.index(sysid)
             after = [order[(i + k) % len(order)] for k in range(1, len(order))]
             new = next((c for c in after if tracks is not None and tracks(c, sysid)), after[0])
-            self._hand_over(t_s, new, old_follows=False, why=f": blimp {old} rebooted")
+            self._hand_over(t_s, new, old_follows=False, why=f"blimp {old} rebooted")
             text = (f"blimp {sysid} rebooted in flight: blimp {new} leads now; blimp {sysid} "
                     f"rejoins as a follower")
         elif sysid != old:
@@ -230,13 +259,12 @@ class Swarm:
         else:
             text = f"blimp {sysid} rebooted"
         self._raise(AlertKind.REBOOTED, sysid, text, t_s)
-        self.s.log.append(f"{t_s:.2f} blimp {sysid} rebooted: searching for blimp "
-                          f"{self.s.follows[sysid]}" if sysid != self.s.leader
-                          else f"{t_s:.2f} blimp {sysid} rebooted")
+        self._emit(Rebooted(t_s, sysid, self.s.follows[sysid] if sysid != self.s.leader else 0))
         return self.s.leader
 
     def tick(self, t_s: float, sees: Sees, tracks: Tracks | None = None) -> str:
         """Advance the switch (mutual visibility) and every non-leader's role."""
+        self._t_s = t_s
         action = self._dispatch(Event.TICK, t_s, 0, sees)
         self._update_followers(t_s, sees, tracks or sees)
         return action
@@ -257,6 +285,7 @@ class Swarm:
         pass
 
     def _a_refuse(self, t_s: float, new: int) -> None:
+        self._emit(SwitchRefused(t_s, new, f"blimp {new} is not in the swarm"))
         self._raise(AlertKind.SWITCH_REFUSED, new, f"blimp {new} is not in the swarm", t_s)
 
     def _a_set_pending(self, t_s: float, new: int) -> None:
@@ -264,10 +293,10 @@ class Swarm:
         if self.s.pending != new:
             self._clear(AlertKind.LEADER_SELECTION)
         self.s.pending = new
-        self.s.log.append(f"{t_s:.2f} switch to {new} asked ({self.s.pending_source})")
+        self._emit(SwitchRequested(t_s, new, self.s.pending_source))
 
     def _a_cancel(self, t_s: float, new: int) -> None:
-        self.s.log.append(f"{t_s:.2f} switch to {self.s.pending} cancelled")
+        self._emit(SwitchCancelled(t_s, self.s.pending))
         self.s.pending = 0
         self._clear(AlertKind.LEADER_SELECTION)
 
@@ -307,7 +336,7 @@ class Swarm:
                 self.s.roles[sysid], self.s.follows[sysid] = Role.SEARCHING, new
                 self.s.search_since_s[sysid] = t_s
                 self._clear(AlertKind.LOST_LEADER, sysid)
-        self.s.log.append(f"{t_s:.2f} leader {old} -> {new} (epoch {self.s.epoch}){why}")
+        self._emit(Switched(t_s, old, new, self.s.epoch, why))
 
     def _update_followers(self, t_s: float, sees: Sees, tracks: Tracks) -> None:
         for sysid in self.s.order:
@@ -319,12 +348,12 @@ class Swarm:
             nxt = follow_next(role, has_track, seen)
             if nxt is Role.SEARCHING and role is Role.FOLLOWER:
                 self.s.search_since_s[sysid] = t_s
-                self.s.log.append(f"{t_s:.2f} blimp {sysid} lost blimp {target}: searching")
+                self._emit(SearchStarted(t_s, sysid, target))
             elif nxt is Role.FOLLOWER and role is Role.SEARCHING:
                 self.s.search_since_s.pop(sysid, None)
                 self._clear(AlertKind.LOST_LEADER, sysid)
                 self._clear(AlertKind.REBOOTED, sysid)
-                self.s.log.append(f"{t_s:.2f} blimp {sysid} sees blimp {target}: following")
+                self._emit(SearchEnded(t_s, sysid, target))
             self.s.roles[sysid] = nxt
             if nxt is Role.SEARCHING:
                 since = self.s.search_since_s.setdefault(sysid, t_s)
@@ -338,13 +367,18 @@ class Swarm:
     def _raise(self, kind: AlertKind, sysid: int, text: str, t_s: float) -> None:
         key = (kind, sysid) if kind is not AlertKind.LEADER_SELECTION else (kind, 0)
         old = self.s.alerts.get(key)
+        if old is not None and old.sysid != sysid:      # the selection error changed blimp
+            self._emit(AlertCleared(t_s, old.kind, old.sysid, old.text))
+        if old is None or old.sysid != sysid:
+            self._emit(AlertRaised(t_s, kind, sysid, text))
         self.s.alerts[key] = Alert(kind, sysid, text, old.since_s if old and old.sysid == sysid
                                    else t_s)
 
     def _clear(self, kind: AlertKind, sysid: int | None = None) -> None:
         for key in list(self.s.alerts):
             if key[0] is kind and (sysid is None or self.s.alerts[key].sysid == sysid):
-                del self.s.alerts[key]
+                gone = self.s.alerts.pop(key)
+                self._emit(AlertCleared(self._t_s, gone.kind, gone.sysid, gone.text))
 
     # -- BLIMP_SWARM_ROLE --------------------------------------------------------------------------
 

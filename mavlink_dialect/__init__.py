@@ -9,6 +9,7 @@ generated Python module by path, regenerating it when the XML is newer. Nothing 
 from __future__ import annotations
 
 import contextlib
+import enum
 import hashlib
 import importlib.util
 import io
@@ -18,6 +19,7 @@ import sys
 import tempfile
 import types
 from pathlib import Path
+from typing import Any
 
 NAME = "blimp"
 XML_PATH = Path(__file__).resolve().parent / "blimp.xml"
@@ -152,3 +154,16 @@ def load() -> types.ModuleType:
     spec.loader.exec_module(module)
     _loaded = module
     return module
+
+
+def int_enum(name: str, python_name: str, module: str, flag: bool = False) -> Any:
+    """An IntEnum (IntFlag when `flag`) of the dialect's enum `name`, members named without the
+    enum's prefix (BLIMP_ROLE_LEADER -> LEADER), the generated *_ENUM_END left out: Python code
+    takes enum values from blimp.xml through this, never from a copy. `python_name` and
+    `module` are where it is bound (so that it pickles)."""
+    entries = load().enums[name]
+    prefix = name + "_"
+    members = {e.name[len(prefix):] if e.name.startswith(prefix) else e.name: value
+               for value, e in sorted(entries.items()) if not e.name.endswith("_ENUM_END")}
+    return (enum.IntFlag if flag else enum.IntEnum)(python_name, members, module=module,
+                                                   qualname=python_name)

@@ -1,7 +1,7 @@
 """The paper's experiment (Table I, Figs. 7-8) as seeded lockstep trials: three blimps in a random
 initial formation fly a course with two consecutive sharp turns at waypoints j and j+1 to a goal;
 the leader is flown by the scripted pilot, the followers by camera alone (real firmware in the
-loop through sitl.world.World, real ground-station Pipeline through groundstation.lockstep).
+loop through sitl.world.World, the real GroundStation's schedule through sitl/lockstep.py).
 Two conditions: the paper's leader switch at the turns, and none. docs/experiment.md.
 """
 
@@ -144,21 +144,14 @@ def initial_formation(c: Course, followers: int, rng: np.random.Generator,
 def make_pilot(c: Course, switch: bool, v: Variant):
     """The scripted pilot (groundstation.pilot) on this course; it holds the leader still for
     START_HOLD_S while the followers form up, as an operator would, then flies."""
-    from groundstation.pilot import OperatorCommand, PilotParams, ScriptedPilot
-
-    class CoursePilot(ScriptedPilot):
-        def _decide(self, view):
-            cmd, request = super()._decide(view)
-            if view.t_s < START_HOLD_S:
-                cmd = OperatorCommand(0.0, cmd.vertical, 0.0)
-            return cmd, request
+    from groundstation.pilot import PilotParams, ScriptedPilot
 
     params = PilotParams(cruise=v.cruise, reaction_delay_s=v.reaction_delay_s,
                          stick_rate_per_s=v.stick_rate_per_s,
                          slow_heading_error_rad=v.turn_slowdown_rad,
-                         arrive_radius_m=v.arrive_radius_m)
+                         arrive_radius_m=v.arrive_radius_m, start_hold_s=START_HOLD_S)
     # the turn rule is applied on reaching waypoint j and waypoint j+1 (indices 0 and 1)
-    return CoursePilot(c.waypoints_ne, switch_at=(0, 1) if switch else (), params=params)
+    return ScriptedPilot(c.waypoints_ne, switch_at=(0, 1) if switch else (), params=params)
 
 
 # ---- one trial ----------------------------------------------------------------------------------
@@ -196,7 +189,7 @@ def _config(v: Variant):
 
 
 def trajectory_from_samples(samples, order: tuple[int, ...]) -> metrics.Trajectory:
-    """groundstation.lockstep.Sample list -> metrics.Trajectory."""
+    """sitl.lockstep.Sample list -> metrics.Trajectory."""
     t = np.array([s.t_s for s in samples])
     pos = np.array([[s.positions[k][:2] for k in order] for s in samples])
     leader = np.array([s.leader for s in samples])
@@ -248,28 +241,6 @@ class TrialTruthLog(TruthLog):
         self._f.write("".join(lines))
 
 
-def _session_class():
-    from groundstation.lockstep import LockstepSession
-
-    class ExperimentSession(LockstepSession):
-        """LockstepSession that also keeps each blimp's true heading per sample (for the
-        bearing diagnostic; the operator's view has it, the control path does not), and, when
-        the trial is recorded, writes the ground truth at each sample."""
-
-        truth: TrialTruthLog | None = None
-
-        def _sample(self, now, poses):
-            sample = super()._sample(now, poses)
-            if not hasattr(self, "yaws"):
-                self.yaws = []
-            self.yaws.append([poses[k].yaw_rad for k in self.cfg.order])
-            if self.truth is not None:
-                self.truth.poses(self.world.time_us)
-            return sample
-
-    return ExperimentSession
-
-
 def _recorders(spec: TrialSpec, world):
     """(SessionLog of <name>.tlog, TrialTruthLog of <name>.truth.csv) for a recorded trial, each
     file started afresh; (None, None) otherwise."""
@@ -286,7 +257,7 @@ def _recorders(spec: TrialSpec, world):
 
 def run_trial(spec: TrialSpec) -> TrialResult:
     """One lockstep trial: World (firmware in the loop) + the ground station's Pipeline."""
-    LockstepSession = _session_class()
+    from sitl.lockstep import LockstepSession
 
     wall0 = time.perf_counter()
     v = spec.variant
@@ -298,7 +269,12 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     with _world(spec, start_pos, start_yaw) as world:
         tlog, truth = _recorders(spec, world)
         session = LockstepSession(world, cfg, pilot, log=tlog)
-        session.truth = truth
+        yaws: list[list[float]] = []   # each blimp's true heading per sample (the bearing
+        # diagnostic: the operator's view has it, the control path does not)
+        session.samplers.append(lambda now, poses: yaws.append(
+            [poses[k].yaw_rad for k in cfg.order]))
+        if truth is not None:          # a recorded trial: the ground truth at every sample
+            session.samplers.append(lambda now, poses: truth.poses(world.time_us))
         try:
             done_at = None
             while session.now_s < v.time_limit_s:
@@ -312,11 +288,11 @@ def run_trial(spec: TrialSpec) -> TrialResult:
                 if recorder is not None:
                     recorder.close()
         samples = session.samples
-        yaws = np.array(session.yaws)
+        yaws = np.array(yaws)
         cam_x = float(world.params.camera.position_m[0])
         # blimp-blimp contacts: the room reports each one once per blimp of the pair
         collisions = sum(1 for e in world.collisions if str(e.other).startswith("blimp")) // 2
-        swarm_log = list(session.pipeline.swarm.s.log)
+        swarm_log = session.pipeline.swarm.log_lines()
     order = cfg.order
     traj = trajectory_from_samples(samples, order)
     m = metrics.evaluate(traj, c.waypoints_ne, cfg.formation.d_setpoint_m,
