@@ -49,6 +49,8 @@ class WorldCamera:
     (sequence, capture time in the World's clock [s], BGR frame or None while the camera is
     stopped), or None before the first frame or without cameras."""
 
+    opened = True
+
     def __init__(self, world: Any, k: int):
         self.world, self.k = world, k
 
@@ -102,26 +104,30 @@ class LockstepSession:
     """`session.run(seconds)` flies `world` with a real GroundStation in one process: each tick
     the World advances by tick_s and the ground station's tick() runs at the World's time.
     `arm`: as `blimp-gs fly --arm`. `log`: an app.SessionLog (the caller closes it), stamped with
-    the World's time. `transport(pipe, sysid)` may wrap each radio pipe. `samplers` run after
+    the World's time. `transport(pipe, sysid)` may wrap each radio pipe; `links` replace them
+    (e.g. a serial Link to a pty). `samplers` run after
     each control step with (now, the poses the operator saw); `samples` holds a Sample per
     control step."""
 
     def __init__(self, world: Any, cfg: SwarmConfig, operator: OperatorSource | None = None,
                  tick_s: float = 0.01, arm: bool = True, log: Any = None,
                  transport: Callable[[Any, int], Any] | None = None, cameras: bool = True,
-                 gs_options: dict | None = None):
+                 links: dict[int, Link] | None = None):
         self.world = world
         self.cfg = cfg
         self.tick_s = tick_s
         self._poses: dict[int, Pose] = {}
+        # after each World step, before the ground station's tick (e.g. a pty bridge's pump)
+        self.pumps: list[Callable[[], None]] = []
         self.gs = GroundStation(
-            cfg, operator or ManualInput(), links=world_links(world, cfg, transport),
+            cfg, operator or ManualInput(),
+            links=links if links is not None else world_links(world, cfg, transport),
             cameras={b.sysid: WorldCamera(world, b.sysid) for b in cfg.blimps} if cameras
             else {},
             clock=lambda: world.time_us * 1e-6, arm=arm, log=log,
             # + 0.5 us: SessionLog.packet truncates to whole microseconds; this makes it exact
             log_clock=lambda: (LOG_EPOCH_US + int(world.time_us) + 0.5) * 1e-6,
-            console=False, operator_sees=self.poses, **(gs_options or {}))
+            console=False, operator_sees=self.poses)
         self.gs.control_hooks.append(self._sample)
         self.samplers: list[Callable[[float, dict[int, Pose]], None]] = []
         self.samples: list[Sample] = []
@@ -146,12 +152,14 @@ class LockstepSession:
     def tick(self) -> None:
         """One tick: the World advances, then the ground station's whole schedule runs."""
         self.world.step(self.tick_s)
+        for pump in self.pumps:
+            pump()
         self.gs.tick(self.gs.now())
 
     def run(self, seconds: float, watch: Callable[[float, GroundStation], None] | None = None,
-            until: Callable[[float, GroundStation], bool] | None = None) -> list[Sample]:
+            until: Callable[[float, GroundStation], bool] | None = None) -> float:
         """Fly `seconds`; `watch(now, gs)` runs after every tick, and `until(now, gs)` ends the
-        run early when it returns True."""
+        run early when it returns True. Returns the ground station's time at the end."""
         end = self.now_s + seconds
         while self.now_s < end - 1e-9:
             self.tick()
@@ -160,7 +168,7 @@ class LockstepSession:
                 watch(now, self.gs)
             if until is not None and until(now, self.gs):
                 break
-        return self.samples
+        return self.gs.now()
 
     def hold_all(self) -> None:
         self.gs.hold_all()

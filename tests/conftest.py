@@ -17,6 +17,9 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
+# a ground-station controller or frame-handling exception is raised in tests (and in the
+# processes they start), never held as HOLD (groundstation/app.py STRICT_ENV)
+os.environ["BLIMP_GS_STRICT"] = "1"
 
 import mavlink_dialect  # noqa: E402
 

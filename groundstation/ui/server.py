@@ -14,28 +14,27 @@ import json
 import math
 import secrets
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from aiohttp import WSMsgType, web
 
+import mavlink_dialect
+from groundstation.api import StationView
 from groundstation.ui import tiles
 from groundstation.ui.state import EventLog, Extras, StateBuilder, Watcher
 from groundstation.ui.truth import TruthTail
 
 STATIC = Path(__file__).parent / "static"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_RESULT = {0: "accepted", 1: "temporarily rejected", 2: "denied", 3: "unsupported",
-              4: "failed", 5: "in progress", 6: "cancelled"}
-FORCE_DISARM = 21196.0          # MAVLink's "force" magic for param2 of ARM_DISARM
-ESTOP_REPEATS_S = (0.0, 0.05, 0.15, 0.4)   # every disarm is sent again (UDP may drop one)
+_D = mavlink_dialect.load()
+MAV_CMD_COMPONENT_ARM_DISARM = _D.MAV_CMD_COMPONENT_ARM_DISARM
+MAV_RESULT = {value: entry.name[len("MAV_RESULT_"):].lower().replace("_", " ")
+              for value, entry in _D.enums["MAV_RESULT"].items()
+              if not entry.name.endswith("_ENUM_END")}
 FRAME_ACK_TIMEOUT_S = 2.0       # a tile whose ack never came is sent again after this
 FRAMES_IN_FLIGHT = 2            # per tile and browser: sent, not yet drawn
-LATENCY_PROBE_S = 2.0
 
 
 @dataclass
@@ -61,7 +60,11 @@ class Client:
 
 
 class UiServer:
-    def __init__(self, gs: Any, options: UiOptions | None = None):
+    """The page's server for one ground station, seen only through its typed view and commands
+    (groundstation/api.py): messages through its subscribe() hook, commands through its
+    operator input."""
+
+    def __init__(self, gs: StationView, options: UiOptions | None = None):
         self.gs = gs
         self.opt = options or UiOptions()
         if self.opt.video not in ("ws", "mjpeg"):
@@ -80,92 +83,49 @@ class UiServer:
         self.tiles: dict[int, tuple[int, bytes]] = {}       # sysid -> (camera seq, jpeg)
         self.state_json = ""
         self._arm_asked: dict[int, str] = {}
-        self._probe_sent: dict[int, float] = {}
         self._tasks: list[asyncio.Task] = []
         self._runner: web.AppRunner | None = None
         self.url = ""
-        self._tap_messages()
+        for msg_type, handler in (("SYS_STATUS", self._on_sys_status),
+                                  ("HEARTBEAT", self._on_heartbeat),
+                                  ("STATUSTEXT", self._on_statustext),
+                                  ("COMMAND_ACK", self._on_command_ack)):
+            gs.subscribe(msg_type, handler)
 
-    # -- what the blimps say beyond the pipeline's needs ---------------------------------------
+    # -- what the blimps say beyond the pipeline's needs (the station's message hook) ------------
 
-    def _tap_messages(self) -> None:
-        inner = self.gs._on_message
-
-        def tapped(sysid: int, msg: Any, now: float) -> None:
-            inner(sysid, msg, now)
-            try:
-                self.on_message(sysid, msg, now)
-            except (AttributeError, TypeError, ValueError):
-                pass
-
-        self.gs._on_message = tapped
-
-    def on_message(self, sysid: int, msg: Any, now: float) -> None:
-        kind = msg.get_type()
+    def _on_sys_status(self, sysid: int, msg: Any, now: float) -> None:
         ex = self.extras.get(sysid)
-        if ex is None or msg.get_srcSystem() != sysid:
-            return
-        if kind == "SYS_STATUS":
+        if ex is not None:
             mv = int(msg.voltage_battery)
             ex.battery_v = None if mv in (0, 65535) else mv / 1000.0
             ex.load_pct = msg.load / 10.0
-        elif kind == "HEARTBEAT":
+
+    def _on_heartbeat(self, sysid: int, msg: Any, now: float) -> None:
+        ex = self.extras.get(sysid)
+        if ex is not None:
             ex.heartbeat_s = now
-        elif kind == "STATUSTEXT":
-            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(
-                "ascii", "replace")
-            text = text.rstrip("\x00")
-            self.log.add(now, "failsafe" if "failsafe" in text else "blimp",
-                         f"blimp {sysid}: {text}", sysid)
-        elif kind == "COMMAND_ACK":
-            if msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
-                what = self._arm_asked.get(sysid, "arm/disarm")
-                self.log.add(now, "command", f"blimp {sysid}: {what} "
-                             f"{MAV_RESULT.get(msg.result, msg.result)}", sysid)
-            elif msg.command == MAV_CMD_REQUEST_MESSAGE and sysid in self._probe_sent:
-                half = (now - self._probe_sent.pop(sysid)) / 2.0
-                ex.latency_s = half if ex.latency_s is None else ex.latency_s + 0.3 * (
-                    half - ex.latency_s)
 
-    # -- commands ------------------------------------------------------------------------------
+    def _on_statustext(self, sysid: int, msg: Any, now: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(
+            "ascii", "replace")
+        text = text.rstrip("\x00")
+        self.log.add(now, "failsafe" if "failsafe" in text else "blimp",
+                     f"blimp {sysid}: {text}", sysid)
 
-    def _command_long(self, sysid: int, command: int, *params: float) -> None:
-        link = self.gs.links.get(sysid)
-        if link is None:
-            return
-        p = list(params) + [0.0] * (7 - len(params))
-        link.send(link.dialect.MAVLink_command_long_message(sysid, 1, command, 0, *p))
+    def _on_command_ack(self, sysid: int, msg: Any, now: float) -> None:
+        if msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+            what = self._arm_asked.get(sysid, "arm/disarm")
+            self.log.add(now, "command", f"blimp {sysid}: {what} "
+                         f"{MAV_RESULT.get(msg.result, msg.result)}", sysid)
 
-    def arm(self, sysid: int, arm: bool, force: bool = False) -> None:
-        self._arm_asked[sysid] = "arm" if arm else "disarm"
-        self._command_long(sysid, MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0,
-                           FORCE_DISARM if force and not arm else 0.0)
-
-    async def emergency_stop(self) -> None:
-        """Disarm every blimp at once (and again, in case a datagram is lost); zero sticks."""
-        self._zero_sticks()
-        self._no_auto_arm()
-        self.log.add(self.gs.now(), "estop", "EMERGENCY STOP: disarming every blimp")
-        start = time.monotonic()
-        for at in ESTOP_REPEATS_S:
-            await asyncio.sleep(max(0.0, at - (time.monotonic() - start)))
-            for sysid in self.gs.cfg.order:
-                self.arm(sysid, False, force=True)
-
-    def _no_auto_arm(self) -> None:
-        """`blimp-gs fly --arm` re-arms for a while after the start: a disarm ends that."""
-        if hasattr(self.gs, "arm_until_s"):
-            self.gs.arm_until_s = -math.inf
-
-    def _zero_sticks(self) -> None:
-        op = self.gs.operator
-        if hasattr(op, "set_sticks"):
-            op.set_sticks(self.gs.now(), 0.0, 0.0, 0.0)
+    # -- commands: all through the operator input, like a keyboard --------------------------
 
     def handle_command(self, client: Client, cmd: dict) -> dict | None:
         """One command from the page; returns a reply for the page, or None."""
         kind = cmd.get("type")
         gs, now = self.gs, self.gs.now()
+        op = gs.operator
         if kind == "frame_ack":
             waiting = client.inflight.get(int(cmd.get("sysid", 0)))
             if waiting:
@@ -188,44 +148,43 @@ class UiServer:
             for key in ("forward", "vertical", "yaw"):
                 v = float(cmd.get(key, 0.0))
                 vals.append(max(-1.0, min(1.0, v)) if math.isfinite(v) else 0.0)
-            if hasattr(gs.operator, "set_sticks"):
-                gs.operator.set_sticks(now, *vals)
-                client.sticks = any(vals)
+            op.set_sticks(now, *vals)
+            client.sticks = any(vals)
             return None
         if kind == "leader":
-            s = int(cmd.get("sysid", 0))   # an unknown blimp is refused by the swarm (alert)
-            if hasattr(gs.operator, "request_leader"):
-                gs.operator.request_leader(s)
-            else:
-                gs.pipeline.swarm.request_switch(s, now, "operator")
+            op.request_leader(int(cmd.get("sysid", 0)))  # an unknown blimp: the swarm refuses
             return None
         if kind == "cancel":
-            gs.pipeline.swarm.cancel_switch(now)
+            op.cancel_switch()
             return None
         if kind == "accept":
-            if hasattr(gs.operator, "accept_proposal"):
-                gs.operator.accept_proposal()
+            op.accept_proposal()
             return None
         if kind == "ignore":
-            gs.pipeline.assistant.ignore(now)
+            op.ignore_proposal()
             self.log.add(now, "assistant", "operator ignored the proposal")
             return None
         if kind in ("arm", "disarm"):
-            if kind == "disarm":
-                self._no_auto_arm()
-            self.arm(sysid_of(), kind == "arm")
+            s = sysid_of()
+            self._arm_asked[s] = kind
+            op.arm(s, kind == "arm")
             return None
         if kind in ("arm_all", "disarm_all"):
-            if kind == "disarm_all":
-                self._no_auto_arm()
             for s in order:
-                self.arm(s, kind == "arm_all")
+                self._arm_asked[s] = kind[:-4]
+            op.arm(0, kind == "arm_all")
             self.log.add(now, "operator", f"operator: {kind.replace('_', ' ')}")
             return None
         if kind == "estop":
-            asyncio.get_running_loop().create_task(self.emergency_stop())
+            for s in order:
+                self._arm_asked[s] = "disarm"
+            op.emergency_stop()
+            self.log.add(now, "estop", "EMERGENCY STOP: disarming every blimp")
             return None
         return {"type": "refused", "what": kind, "text": "unknown command"}
+
+    def _zero_sticks(self) -> None:
+        self.gs.operator.set_sticks(self.gs.now(), 0.0, 0.0, 0.0)
 
     # -- HTTP ------------------------------------------------------------------------------------
 
@@ -302,7 +261,7 @@ class UiServer:
         self.clients.add(client)
         hello = {"type": "hello", **self.builder.hello(), "controls": controls,
                  "video": self.opt.video, "state_hz": self.opt.state_hz,
-                 "deadman_s": getattr(self.gs.operator, "deadman_s", 0.5)}
+                 "deadman_s": self.gs.operator.deadman_s}
         await ws.send_str(json.dumps(hello))
         try:
             async for msg in ws:
@@ -341,7 +300,7 @@ class UiServer:
             try:
                 now = self.gs.now()
                 state = self.builder.build(now)
-                self.watcher.look(self.gs, now, state["blimps"])
+                self.watcher.look(self.gs.pipeline, now, state["blimps"])
                 self.state_json = json.dumps(state)
                 for c in list(self.clients):
                     if c.busy or c.ws.closed:
@@ -375,7 +334,7 @@ class UiServer:
         work = []
         for s in sysids:
             cam = self.gs.cameras.get(s)
-            got = cam.latest() if cam is not None and hasattr(cam, "latest") else None
+            got = cam.latest() if cam is not None else None
             if got is None or (s in self.tiles and self.tiles[s][0] == got[0]):
                 continue
             role = self.gs.pipeline.swarm.role(s).name.lower()
@@ -421,18 +380,6 @@ class UiServer:
                 print(f"ui: video error: {exc!r}", file=sys.stderr)
             await asyncio.sleep(max(0.0, period - (loop.time() - t0)))
 
-    async def _latency_loop(self) -> None:
-        """Links without a TIMESYNC answer: latency from a COMMAND_LONG -> COMMAND_ACK trip."""
-        while True:
-            await asyncio.sleep(LATENCY_PROBE_S)
-            now = self.gs.now()
-            for s, link in self.gs.links.items():
-                if hasattr(link, "send_ping"):
-                    continue               # the link measures it (the same round trip)
-                if link.stats.latency_s is None and link.alive(now):
-                    self._probe_sent[s] = now
-                    self._command_long(s, MAV_CMD_REQUEST_MESSAGE, 0.0)   # HEARTBEAT
-
     # -- start / stop ----------------------------------------------------------------------------
 
     async def start(self) -> str:
@@ -448,8 +395,7 @@ class UiServer:
         self.url = f"http://{host}:{port}/"
         if self.opt.token:
             self.url += f"?token={self.opt.token}"
-        self._tasks = [asyncio.create_task(t()) for t in (self._state_loop, self._video_loop,
-                                                           self._latency_loop)]
+        self._tasks = [asyncio.create_task(t()) for t in (self._state_loop, self._video_loop)]
         return self.url
 
     async def stop(self) -> None:

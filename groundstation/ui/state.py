@@ -12,17 +12,20 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+import mavlink_dialect
+from groundstation.api import StationView
+from groundstation.app import Pipeline
 from groundstation.control import SetpointMode
 from groundstation.swarm import Role
 from groundstation.ui.tiles import identity_bgr
 
-FAILSAFE_BITS = ((1, "setpoint timeout"), (2, "link lost"), (4, "low battery"),
-                 (8, "loop overrun"), (16, "estimator"))
+# BLIMP_FAILSAFE of the dialect (SETPOINT_TIMEOUT, LINK_LOST, ...): shown as "setpoint timeout"
+Failsafe = mavlink_dialect.int_enum("BLIMP_FAILSAFE", "Failsafe", __name__, flag=True)
 CAMERA_STALE_S = 1.0
 
 
 def failsafe_names(bits: int) -> list[str]:
-    return [name for bit, name in FAILSAFE_BITS if bits & bit]
+    return [f.name.lower().replace("_", " ") for f in Failsafe if bits & f.value]
 
 
 def _r(v: float | None, nd: int = 3) -> float | None:
@@ -40,7 +43,6 @@ class Extras:
     battery_v: float | None = None
     load_pct: float | None = None
     heartbeat_s: float | None = None
-    latency_s: float | None = None       # half the COMMAND_LONG -> COMMAND_ACK round trip
 
 
 # -- the estimated formation of the top view ---------------------------------------------------
@@ -116,46 +118,27 @@ class EventLog:
 
 
 class Watcher:
-    """Turns differences between successive looks at the ground station into events."""
+    """Turns the pipeline's typed events (groundstation/events.py) into the page's event log,
+    and differences between successive looks at the telemetry (failsafes, arming) and the
+    switch assistant's proposal into more events."""
 
     def __init__(self, log: EventLog):
         self.log = log
-        self.swarm_lines = 0
-        self.alerts: dict[tuple[str, int], str] = {}
+        self.last_event = 0
         self.failsafe: dict[int, int] = {}
         self.armed: dict[int, bool] = {}
-        self.link_alive: dict[int, bool] = {}
-        self.camera_live: dict[int, bool] = {}
         self.proposal: str | None = None
 
-    def look(self, gs: Any, now: float, blimps: list[dict]) -> None:
-        swarm = gs.pipeline.swarm
-        lines = swarm.s.log
-        if len(lines) < self.swarm_lines:
-            self.swarm_lines = 0
-        for line in lines[self.swarm_lines:]:
-            t_text, _, text = line.partition(" ")
-            try:
-                t = float(t_text)
-            except ValueError:
-                t, text = now, line
-            kind = "switch" if ("leader" in text or "switch" in text) else "role"
-            self.log.add(t, kind, text)
-        self.swarm_lines = len(lines)
-        current = {(a.kind.value, a.sysid): a.text for a in alerts_of(gs.pipeline, now)}
-        for key, text in current.items():
-            if key not in self.alerts:
-                self.log.add(now, "alert", text, key[1])
-        for key, text in self.alerts.items():
-            if key not in current:
-                self.log.add(now, "alert-cleared", f"cleared: {text}", key[1])
-        self.alerts = current
-        proposal = gs.pipeline.assistant.proposal
+    def look(self, pipeline: Pipeline, now: float, blimps: list[dict]) -> None:
+        for number, ev in pipeline.events.since(self.last_event):
+            self.last_event = number
+            if ev.ui_kind is not None:
+                self.log.add(ev.t_s, ev.ui_kind, ev.text(), ev.sysid)
+        proposal = pipeline.assistant.proposal
         text = proposal.text if proposal is not None else None
         if text and text != self.proposal:
             self.log.add(now, "assistant", text)
         self.proposal = text
-        own_alerts = hasattr(gs.pipeline, "alerts")   # it raises lost camera / link itself
         for b in blimps:
             s = b["sysid"]
             tel = b["telemetry"]
@@ -169,14 +152,6 @@ class Watcher:
                     word = "armed" if tel["armed"] else "disarmed"
                     self.log.add(now, "arming", f"blimp {s} {word}", s)
                 self.armed[s] = tel["armed"]
-            alive = b["link"]["alive"]
-            if s in self.link_alive and alive != self.link_alive[s] and not own_alerts:
-                self.log.add(now, "link", f"blimp {s} link {'back' if alive else 'lost'}", s)
-            self.link_alive[s] = alive
-            live = b["camera"]["live"]
-            if s in self.camera_live and live != self.camera_live[s] and not own_alerts:
-                self.log.add(now, "camera", f"blimp {s} camera {'back' if live else 'lost'}", s)
-            self.camera_live[s] = live
 
 
 # -- the state ---------------------------------------------------------------------------------
@@ -184,7 +159,7 @@ class Watcher:
 class StateBuilder:
     """`build(now)`: the page's state of the ground station gs at time now (gs.now())."""
 
-    def __init__(self, gs: Any, extras: dict[int, Extras], truth: Any = None):
+    def __init__(self, gs: StationView, extras: dict[int, Extras], truth: Any = None):
         self.gs = gs
         self.extras = extras
         self.truth = truth
@@ -206,10 +181,10 @@ class StateBuilder:
             frames, t0 = st.frames, now
         self._fps[sysid] = (frames, t0, fps)
         age = None if st.last_frame_s is None else now - st.last_frame_s
-        cam = self.gs.cameras.get(sysid) if hasattr(self.gs, "cameras") else None
+        cam = self.gs.cameras.get(sysid)
         return {"frames": st.frames, "fps": round(fps, 1), "age_s": _r(age, 2),
                 "live": age is not None and age < CAMERA_STALE_S,
-                "opened": bool(getattr(cam, "opened", True))}
+                "opened": bool(cam.opened) if cam is not None else True}
 
     def _blimp(self, sysid: int, now: float, tracks: dict) -> dict:
         gs, p = self.gs, self.gs.pipeline
@@ -231,7 +206,7 @@ class StateBuilder:
         ex = self.extras.get(sysid, Extras())
         if link is not None:
             stats = link.stats
-            latency = stats.latency_s if stats.latency_s is not None else ex.latency_s
+            latency = stats.latency_s
             link_d = {"connected": bool(stats.connected), "alive": bool(link.alive(now)),
                       "quality": _r(stats.quality), "latency_ms": _r(
                           None if latency is None else latency * 1000.0, 1),
@@ -251,7 +226,7 @@ class StateBuilder:
         target = swarm.follows(sysid)
         est = tracks.get((sysid, target)) if target else None
         sp = st.setpoint
-        since = swarm.s.search_since_s.get(sysid) if role is Role.SEARCHING else None
+        since = swarm.search_since(sysid)
         return {
             "sysid": sysid, "colour": self.colours[sysid], "role": role.name.lower(),
             "follows": target, "leader": role is Role.LEADER,
@@ -304,7 +279,7 @@ class StateBuilder:
             "type": "state", "t_s": round(now, 3), "leader": swarm.leader,
             "pending": swarm.pending, "order": list(order),
             "alerts": [{"kind": a.kind.value, "sysid": a.sysid, "text": a.text,
-                        "since_s": _r(a.since_s, 2)} for a in alerts_of(p, now)],
+                        "since_s": _r(a.since_s, 2)} for a in p.alerts(now)],
             "proposal": None if proposal is None else {
                 "new_leader": proposal.new_leader, "side": proposal.side.value,
                 "text": proposal.text},
@@ -313,13 +288,6 @@ class StateBuilder:
             "blimps": blimps, "estimated": {str(k): v for k, v in estimated.items()},
             "truth": truth,
         }
-
-
-def alerts_of(pipeline: Any, now: float) -> list:
-    """The pipeline's alerts (the swarm's plus lost cameras and links) where it has them."""
-    if hasattr(pipeline, "alerts"):
-        return list(pipeline.alerts(now))
-    return pipeline.swarm.alerts()
 
 
 def _mode_name(mode: int) -> str:

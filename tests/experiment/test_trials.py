@@ -20,7 +20,7 @@ SEEDS = 3
 DATA = Path(__file__).parent / "data"
 
 
-SIM_MISSING = sitl_missing("sitl.world", "groundstation.lockstep", "groundstation.pilot")
+SIM_MISSING = sitl_missing("sitl.world", "sitl.lockstep", "groundstation.pilot")
 
 # course name -> (Variant keyword arguments, the recorded campaign of that course)
 COURSES = {

@@ -130,20 +130,22 @@ def test_pipeline_switch_with_mutual_visibility():
 
 
 BAD_INPUTS = [
-    # (what, frame)
-    ("none", None),
-    ("wrong_shape", np.zeros((10,), np.uint8)),
-    ("float_image", np.random.default_rng(0).random((240, 320, 3))),
-    ("garbage_bytes_object", b"\xff\xd8 not a frame"),
+    # (what, frame, counted as a bad frame)
+    ("none", None, 0),                 # the camera gave no frame: not a bad one
+    ("wrong_shape", np.zeros((10,), np.uint8), 1),
+    ("float_image", np.random.default_rng(0).random((240, 320, 3)), 0),
+    ("garbage_bytes_object", b"\xff\xd8 not a frame", 1),
 ]
 
 
-@pytest.mark.parametrize("what,frame", BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
-def test_a_bad_frame_never_raises(what, frame):
+@pytest.mark.parametrize("what,frame,bad", BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
+def test_a_bad_frame_never_raises(what, frame, bad):
     cfg = sitl_config(2)
     gs = GroundStation(cfg, links={}, cameras={})
     gs.process_frame(1, 1, frame, 0.0)
-    gs.control_once(0.1)
+    gs.tick(0.1)
+    # handled as input, not swallowed as a bug: no error counted, the frame processed
+    assert gs.stats.errors == 0 and gs.stats.bad_frames == bad and gs.stats.frames == 1
     assert gs.stats.control_steps == 1
 
 

@@ -23,15 +23,16 @@ COURSE = [(9.0, 4.0), (10.0, 5.0), (9.0, 6.5), (4.0, 6.5), (3.0, 5.0), (4.0, 3.5
 @pytest.fixture(scope="module")
 def racetrack():
     """60 s round the racetrack, seed 1: (samples, collisions, the config)."""
-    from groundstation.lockstep import LockstepSession
     from groundstation.pilot import PilotParams, ScriptedPilot
+    from sitl.lockstep import LockstepSession
     from sitl.world import World
 
     cfg = sitl_config(3, tinted=True)
     pilot = ScriptedPilot(COURSE * 3, params=PilotParams(cruise=0.35))
     with World(3, seed=1, scenario="triangle", livery="tinted") as world:
         session = LockstepSession(world, cfg, pilot)
-        samples = session.run(60.0)
+        session.run(60.0)
+        samples = session.samples
         collisions = list(world.collisions)
     found = next(s.t_s for s in samples if all(s.roles[k] == Role.FOLLOWER for k in (2, 3)))
     return samples, collisions, cfg, found
@@ -40,7 +41,7 @@ def racetrack():
 @pytest.mark.slow
 @pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
 def test_two_followers_find_and_follow_the_leader_for_60_s(racetrack):
-    from groundstation.lockstep import distance_error_rms
+    from sitl.lockstep import distance_error_rms
 
     samples, _, cfg, found = racetrack
     leg = [s.positions[1] for s in samples]
@@ -80,9 +81,9 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop():
     pilot asks for blimp i+2 (3); the leader cannot see blimp 3 (it is behind): the error
     stands while the pilot yaws the leader; then the switch; blimp 1 follows 3 at once, blimp 2
     searches for 3 and follows it."""
-    from groundstation.lockstep import LockstepSession
     from groundstation.pilot import PilotParams, ScriptedPilot
     from groundstation.swarm import AlertKind
+    from sitl.lockstep import LockstepSession
     from sitl.world import World
 
     cfg = sitl_config(3, tinted=True)
@@ -114,8 +115,8 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop():
 def test_lockstep_flight_is_deterministic():
     """DESIGN.md contract 5 through the ground station: the same seed gives the same flight
     (nothing in the Pipeline or the Links reads a wall clock)."""
-    from groundstation.lockstep import LockstepSession
     from groundstation.pilot import PilotParams, ScriptedPilot
+    from sitl.lockstep import LockstepSession
     from sitl.world import World
 
     def flight():
@@ -147,8 +148,8 @@ def test_signed_swarm_obeys_only_its_key(dialect, what, key, expected):
     import time
     from dataclasses import replace
 
-    from groundstation.lockstep import LockstepSession
     from groundstation.pilot import ManualInput
+    from sitl.lockstep import LockstepSession
     from sitl.world import World
 
     swarm_key = bytes(range(1, 33))

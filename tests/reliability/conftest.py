@@ -1,19 +1,15 @@
 """Helpers for the fault-injection tests (issue 10): the real ground-station GroundStation class
-driven in lockstep with the simulator's World (its clock is the World's, its links are World
-pipes), and byte taps that sit between the two as a pymavlink proxy would.
+driven in lockstep with the simulator's World by its own schedule (sitl/lockstep.py: its clock is
+the World's, its links are World pipes), and byte taps that sit between the two as a pymavlink
+proxy would.
 """
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-
-import mavlink_dialect  # noqa: E402
-from groundstation.app import GroundStation  # noqa: E402
-from groundstation.config import sitl_config  # noqa: E402
-from groundstation.link import Link  # noqa: E402
-from groundstation.lockstep import PipeTransport  # noqa: E402
+import mavlink_dialect
+from groundstation.app import SessionLog
+from groundstation.config import sitl_config
+from sitl.lockstep import LockstepSession, PipeTransport
 from tests.sitl.conftest import FIRMWARE_PROBLEM, needs_firmware  # noqa: E402,F401
 
 
@@ -59,47 +55,18 @@ class Tap(PipeTransport):
         return out
 
 
-def lockstep_gs(world, n: int, rewrite: dict | None = None, log_dir=None):
-    """A real GroundStation over the World's radio pipes, clocked by the World. Returns (gs,
-    taps by sysid)."""
+def lockstep_gs(world, n: int, rewrite: dict | None = None, log_dir=None, **options):
+    """The real GroundStation over the World's radio pipes, each seen through a Tap, clocked by
+    the World (sitl/lockstep.py; `options` go to LockstepSession). Returns (session, taps by
+    sysid); session.run(seconds) flies it, session.gs is the ground station."""
     cfg = sitl_config(n)
     rewrite = rewrite or {}
-    taps, links = {}, {}
-    for b in cfg.blimps:
-        tap = Tap(world.link(b.sysid), rewrite.get(b.sysid))
-        link = Link(f"world:{b.sysid}", b.sysid, cfg.gcs_sysid, cfg.signing_key)
-        link.transport = tap
-        link.opened_at_s = 0.0
-        link.stats.connected = True
-        taps[b.sysid], links[b.sysid] = tap, link
-    gs = GroundStation(cfg, links=links, cameras={}, log_dir=log_dir,
-                       clock=lambda: world.time_us * 1e-6)
-    if gs.log is not None:
-        for link in links.values():
-            link.on_bytes = gs.log.packet
-    return gs, taps
+    taps = {}
 
+    def tap(pipe, sysid):
+        taps[sysid] = Tap(pipe, rewrite.get(sysid))
+        return taps[sysid]
 
-def run_gs(world, gs, seconds: float, tick_s: float = 0.01, arm: bool = True) -> None:
-    """What GroundStation's tasks do, in lockstep: poll links each tick, control at the
-    configured rate, heartbeat + version request + arm each second."""
-    end = world.time_us + int(seconds * 1e6)
-    period = 1.0 / gs.cfg.formation.control_rate_hz
-    next_ctl = next_hb = gs.now()
-    while world.time_us < end:
-        world.step(tick_s)
-        now = gs.now()
-        for sysid, link in gs.links.items():
-            for msg in link.poll(now):
-                gs._on_message(sysid, msg, now)
-        if now >= next_ctl:
-            gs.control_once(now)
-            next_ctl += period
-        if now >= next_hb:
-            for sysid, link in gs.links.items():
-                if sysid not in gs.compat:
-                    gs.request_version(sysid)
-                link.send_heartbeat()
-                if arm:
-                    gs.send_arm(sysid, True)
-            next_hb += 1.0
+    log = SessionLog(log_dir) if log_dir is not None else None
+    options.setdefault("cameras", False)
+    return LockstepSession(world, cfg, transport=tap, log=log, **options), taps

@@ -13,7 +13,7 @@ import mavlink_dialect
 from groundstation.swarm import AlertKind
 from sitl.world import World
 
-from .conftest import lockstep_gs, needs_firmware, run_gs
+from .conftest import lockstep_gs, needs_firmware
 
 pytestmark = needs_firmware
 
@@ -74,8 +74,9 @@ CASES = [
 def test_blimp_with_another_dialect_is_never_flown(case, reported):
     with World(2, seed=3, scenario="line", cameras=False, radio="ideal") as world:
         rewrite = {2: altered(reported)} if reported is not None else {}
-        gs, taps = lockstep_gs(world, 2, rewrite)
-        run_gs(world, gs, 4.0)
+        session, taps = lockstep_gs(world, 2, rewrite)
+        gs = session.gs
+        session.run(4.0)
         alerts = [a for a in gs.pipeline.alerts(gs.now()) if a.kind is AlertKind.INCOMPATIBLE]
         if not check_outcome(gs.compat, taps, alerts, reported):
             return

@@ -19,7 +19,7 @@ from sitl.world import World
 from tests.sitl.conftest import GroundStation as Pymav
 from tests.sitl.conftest import altimeter_height_m, fly, wait_until_armed
 
-from .conftest import lockstep_gs, needs_firmware, run_gs
+from .conftest import lockstep_gs, needs_firmware
 
 pytestmark = needs_firmware
 D = mavlink_dialect.load()
@@ -51,8 +51,8 @@ def first(rows, pred) -> float:
 
 def test_ground_station_killed_mid_flight_hold_then_descend_and_disarm():
     with World(2, seed=7, scenario="line", cameras=False, radio="ideal") as world:
-        gs, taps = lockstep_gs(world, 2)
-        run_gs(world, gs, 8.0)
+        session, taps = lockstep_gs(world, 2)
+        session.run(8.0)
         assert all(t.latest["BLIMP_STATE"].armed == 1 for t in taps.values())
         killed = world.time_us * 1e-6      # from here on the ground station sends nothing
         h0 = altimeter_height_m(world).copy()

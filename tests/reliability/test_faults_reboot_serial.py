@@ -9,7 +9,6 @@ tells the operator, retries and flies the blimp again; a serial device missing a
 
 from __future__ import annotations
 
-import asyncio
 import math
 import os
 import select
@@ -25,11 +24,12 @@ from pathlib import Path
 import pytest
 
 import mavlink_dialect
-from groundstation.app import GroundStation
 from groundstation.config import sitl_config
+from groundstation.events import Rebooted, SearchEnded
 from groundstation.link import Link
 from groundstation.pilot import OperatorCommand, OperatorOutput
 from groundstation.swarm import AlertKind, Role
+from sitl.lockstep import LockstepSession
 from sitl.world import World
 from tests.conftest import heartbeat_then_arm
 from tests.sitl.conftest import altimeter_height_m
@@ -82,72 +82,19 @@ def key_blimps(world, key: bytes = KEY) -> None:
         world.wired(k).read()
 
 
-def world_gs(world, cfg, operator=None) -> tuple[GroundStation, dict[int, Recorder]]:
-    """The real GroundStation over the World's radio pipes, clocked by the World, arming at
-    start (as `blimp-gs fly --arm`)."""
-    taps, links = {}, {}
-    for b in cfg.blimps:
-        tap = Recorder(world.link(b.sysid), world)
-        link = Link(f"world:{b.sysid}", b.sysid, cfg.gcs_sysid, cfg.signing_key)
-        link.transport, link.opened_at_s, link.stats.connected = tap, 0.0, True
-        taps[b.sysid], links[b.sysid] = tap, link
-    gs = GroundStation(cfg, operator=operator or Sticks(), links=links, cameras={},
-                       clock=lambda: world.time_us * 1e-6, arm=True)
-    return gs, taps
+def world_gs(world, cfg, operator=None, cameras: bool = False):
+    """The real GroundStation over the World's radio pipes (each seen through a Recorder),
+    clocked by the World and flown by its own schedule (sitl/lockstep.py), arming at start (as
+    `blimp-gs fly --arm`). Returns (session, taps by sysid): session.run(seconds, watch, until)
+    flies it, session.gs is the ground station."""
+    taps = {}
 
+    def record(pipe, sysid):
+        taps[sysid] = Recorder(pipe, world)
+        return taps[sysid]
 
-class Flight:
-    """What GroundStation's three tasks do, in lockstep with the World: links (reopened when
-    lost, in a thread as _links_task does, polled, trouble told), camera frames through
-    process_frame, control at the configured rate, roles at 2 Hz, and each second heartbeat,
-    version request and, while auto_arm_due says so, arm. `watch(t, gs)` runs every tick."""
-
-    def __init__(self, world, gs, cameras: bool = False, tick_s: float = 0.01, bridge=None):
-        self.world, self.gs, self.cameras, self.tick_s, self.bridge = world, gs, cameras, tick_s, \
-            bridge
-        self.next_ctl = self.next_hb = self.next_role = gs.now()
-        self.frame_time_us = -1
-        self.seq = 0
-
-    def run(self, seconds: float, watch=None, until=None) -> float:
-        world, gs = self.world, self.gs
-        end = world.time_us + int(seconds * 1e6)
-        while world.time_us < end:
-            world.step(self.tick_s)
-            if self.bridge is not None:
-                self.bridge.pump()
-            now = gs.now()
-            for sysid, link in gs.links.items():
-                if link.needs_reopen(now):
-                    asyncio.run(gs._reopen(sysid, link, now))
-                for msg in link.poll(now):
-                    gs._on_message(sysid, msg, now)
-                gs.note_link(sysid, link)
-            if self.cameras and world.frame_time_us != self.frame_time_us:
-                self.frame_time_us = world.frame_time_us
-                self.seq += 1
-                for sysid in gs.cfg.order:
-                    frame, _ = world.camera_frame(sysid)
-                    gs.process_frame(sysid, self.seq, frame, now)
-            if now >= self.next_ctl:
-                gs.control_once(now)
-                self.next_ctl += 1.0 / gs.cfg.formation.control_rate_hz
-            if now >= self.next_role:
-                gs.send_roles(now)
-                self.next_role += 0.5
-            if now >= self.next_hb:
-                for sysid, link in gs.links.items():
-                    if sysid not in gs.compat:
-                        gs.request_version(sysid)
-                    link.send_heartbeat()
-                    if gs.auto_arm_due(sysid, now):
-                        gs.send_arm(sysid, True)
-                self.next_hb += 1.0
-            if watch is not None:
-                watch(now, gs)
-            if until is not None and until(now, gs):
-                return now
-        return gs.now()
+    return LockstepSession(world, cfg, operator or Sticks(), transport=record,
+                           cameras=cameras, arm=True), taps
 
 
 def state(taps, k):
@@ -177,8 +124,8 @@ REJOIN = [
 def test_rebooted_blimp_rejoins_as_follower(case, victim, leader_after, follows_after):
     with World(2, seed=5, scenario="line", livery="tinted", radio="wifi") as world:
         cfg = sitl_config(2, tinted=True)
-        gs, taps = world_gs(world, cfg)
-        flight = Flight(world, gs, cameras=True)
+        flight, taps = world_gs(world, cfg, cameras=True)
+        gs = flight.gs
         flight.run(12.0)
         assert gs.pipeline.swarm.role(2) is Role.FOLLOWER
         assert all(state(taps, k).armed == 1 for k in (1, 2))
@@ -207,21 +154,22 @@ def test_rebooted_blimp_rejoins_as_follower(case, victim, leader_after, follows_
     rel = {k: round(v - t_reboot, 2) for k, v in seen.items()}
     print(f"{case}: blimp {victim} rebooted at {t_reboot:.2f} s (uptime {uptime_ms} ms): {rel}; "
           f"leader {swarm.leader}, blimp {victim} follows {swarm.follows(victim)}; distance "
-          f"{d_m:.2f} m; events {gs.events}; swarm log {swarm.s.log[-4:]}")
+          f"{d_m:.2f} m; events {gs.notices}; swarm log {swarm.log_lines()[-4:]}")
     # its rotors stopped at once, it came up disarmed, the ground station noticed within a
     # telemetry period or two and re-armed it within a second or two
     assert rotors_at_reboot == [0.0] * 4
     assert rel["disarmed"] <= 0.1 and rel["noticed"] <= 0.2
     assert rel["rearmed"] - rel["noticed"] <= 2.0
     assert gs.pipeline.reboots == {victim: 1}
-    assert any(f"blimp {victim} rebooted in flight" in e for e in gs.events)
-    assert any(f"blimp {victim} rebooted" in line for line in swarm.s.log)
+    assert any(f"blimp {victim} rebooted in flight" in e for e in gs.notices)
+    assert any(isinstance(e, Rebooted) and e.blimp == victim for e in swarm.events)
     # it searched (the swarm log: put back SEARCHING, then found its target), then follows whom
     # it should; the lead is where it should be
-    log = swarm.s.log
-    i = next(i for i, line in enumerate(log) if f"blimp {victim} rebooted: searching" in line)
-    assert any(f"blimp {victim} sees blimp {follows_after}: following" in line
-               for line in log[i + 1:])
+    events = list(swarm.events)
+    i = next(i for i, e in enumerate(events) if isinstance(e, Rebooted) and e.blimp == victim
+             and e.searching_for)
+    assert any(isinstance(e, SearchEnded) and (e.blimp, e.target) == (victim, follows_after)
+               for e in events[i + 1:])
     assert "following" in seen
     assert swarm.leader == leader_after and swarm.follows(victim) == follows_after
     assert swarm.role(victim) is Role.FOLLOWER
@@ -273,8 +221,8 @@ def test_rebooted_keyed_blimp_obeys_its_ground_station_and_refuses_replays(case,
     with World(1, seed=9, scenario="line", cameras=False, radio="ideal") as world:
         key_blimps(world)
         cfg = sitl_config(1, signing_key=KEY)
-        gs, taps = world_gs(world, cfg)
-        flight = Flight(world, gs)
+        flight, taps = world_gs(world, cfg)
+        gs = flight.gs
         flight.run(14.2)
         gs.send_arm(1, True)                      # the operator presses arm once more
         flight.run(0.5)
@@ -287,6 +235,9 @@ def test_rebooted_keyed_blimp_obeys_its_ground_station_and_refuses_replays(case,
         arms = [f for f in recorded if f[1] == "COMMAND_LONG" and f[2].command == 400]
         setpoints = [f for f in recorded if f[1] == "BLIMP_SETPOINT"]
         assert arms and len(setpoints) >= 10
+        # what the ground station sent in its last tick is still on the radio: it arrives after
+        # the reboot, inside the refused half margin, and is refused too
+        in_flight = sum(1 for f in taps[1].frames if f[0] >= t_reboot and f[1] == "BLIMP_SETPOINT")
         world.reboot(1)
         # the attacker replays them before the ground station says anything; an unsigned arm too
         attacker = D.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -299,7 +250,7 @@ def test_rebooted_keyed_blimp_obeys_its_ground_station_and_refuses_replays(case,
               f"setpoints rejected {states[-1].setpoints_rejected}")
         # none obeyed: it stays disarmed in HOLD; every replayed setpoint is refused, counted
         assert all(s.armed == 0 and s.mode == D.BLIMP_SETPOINT_MODE_HOLD for s in states)
-        assert states[-1].setpoints_rejected == len(setpoints)
+        assert states[-1].setpoints_rejected == len(setpoints) + in_flight
         # then the ground station: it notices the reboot, re-arms it, and its signed setpoints
         # (timestamps still rising) are obeyed again
         sent_before = sum(1 for f in taps[1].frames if f[1] == "BLIMP_SETPOINT")
@@ -307,7 +258,7 @@ def test_rebooted_keyed_blimp_obeys_its_ground_station_and_refuses_replays(case,
         after = state(taps, 1)
         sent = sum(1 for f in taps[1].frames if f[1] == "BLIMP_SETPOINT") - sent_before
     print(f"{case}: after the ground station: armed {after.armed}, mode {after.mode}, its "
-          f"{sent} setpoints: {after.setpoints_rejected - len(setpoints)} refused; {gs.events}")
+          f"{sent} setpoints: {after.setpoints_rejected - len(setpoints)} refused; {gs.notices}")
     assert gs.pipeline.reboots == {1: 1}
     assert after.armed == 1 and after.mode == D.BLIMP_SETPOINT_MODE_OPERATOR
     assert sent > 40
@@ -397,11 +348,12 @@ def test_serial_port_unplugged_then_back_reconnects(tmp_path, case, outage_s, me
         cfg = sitl_config(1)
         cfg = replace(cfg, blimps=tuple(replace(b, mavlink_url=f"{port},57600")
                                         for b in cfg.blimps))
-        gs = GroundStation(cfg, operator=Sticks(), cameras={},
-                           clock=lambda: world.time_us * 1e-6, arm=True)
+        flight = LockstepSession(world, cfg, Sticks(), cameras=False, arm=True,
+                                 links={1: Link(cfg.blimps[0].mavlink_url, 1, cfg.gcs_sysid)})
+        flight.pumps.append(bridge.pump)
+        gs = flight.gs
         link = gs.links[1]
         assert link.serial and link.transport is None
-        flight = Flight(world, gs, bridge=bridge)
         try:
             flight.run(8.0)
             tel = gs.pipeline.status[1].telemetry
@@ -444,14 +396,14 @@ def test_serial_port_unplugged_then_back_reconnects(tmp_path, case, outage_s, me
           f"{failures} failed opens; blimp HOLD at +{t_hold:.2f} s, LINK_LOST at "
           f"{lost_text}, height {h0:.2f} -> {h_out:.2f} m; "
           f"plugged back: reopened after {reopened - t_plug:.2f} s (retry_s {link.retry_s}); "
-          f"reconnects {link.stats.reconnects}; events {gs.events}")
+          f"reconnects {link.stats.reconnects}; events {gs.notices}")
     # the ground station noticed at its next read, said why, and kept trying every retry_s
     assert marks["disconnected"] - t_unplug <= 0.02
     assert marks["alert"] - t_unplug <= 0.02
     assert texts[0].startswith(f"blimp 1: no telemetry (serial port {port} gone")
     assert texts[1:] == [f"blimp 1: no telemetry (cannot open serial port {port}: No such file "
                          f"or directory)"]
-    assert any(f"serial port {port} gone" in e and "retrying every 2 s" in e for e in gs.events)
+    assert any(f"serial port {port} gone" in e and "retrying every 2 s" in e for e in gs.notices)
     assert failures >= int(outage_s / link.retry_s) - 1
     # the blimp held on its firmware timers, and descended only after FS_LINK_TIMEOUT
     assert SP_TIMEOUT_S <= t_hold <= SP_TIMEOUT_S + 0.2
@@ -462,7 +414,7 @@ def test_serial_port_unplugged_then_back_reconnects(tmp_path, case, outage_s, me
     # back: reopened within retry_s (plus a tick), counted, telemetry again, flown again
     assert reopened - t_plug <= link.retry_s + 0.02
     assert link.stats.reconnects == 1 and link.stats.connected and link.last_error is None
-    assert any("open again" in e for e in gs.events)
+    assert any("open again" in e for e in gs.notices)
     assert tel_back.t_s > reopened
     assert tel_end.armed and tel_end.mode == D.BLIMP_SETPOINT_MODE_OPERATOR
     assert tel_end.failsafe == 0

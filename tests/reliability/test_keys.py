@@ -12,7 +12,7 @@ import pytest
 
 from groundstation.cli import main
 from groundstation.keys import install_key, read_key_file, signing_timestamp, verify_key
-from groundstation.lockstep import PipeTransport
+from sitl.lockstep import PipeTransport
 from sitl.world import World
 
 from .conftest import needs_firmware

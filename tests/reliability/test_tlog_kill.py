@@ -25,18 +25,18 @@ ROOT = Path(__file__).resolve().parents[2]
 CHILD = """
 import sys
 from sitl.world import World
-from tests.reliability.conftest import lockstep_gs, run_gs
+from tests.reliability.conftest import lockstep_gs
 with World(2, seed=1, scenario="line", cameras=False, radio="ideal") as world:
-    gs, _ = lockstep_gs(world, 2, log_dir=sys.argv[1])
+    session, _ = lockstep_gs(world, 2, log_dir=sys.argv[1])
+    gs = session.gs
     logged = [0]
     write = gs.log.packet
     def packet(data, unix_s=None):
         write(data, unix_s)
         logged[0] += 1         # counted once SessionLog.packet has returned
-    for link in gs.links.values():
-        link.on_bytes = packet
+    gs.log.packet = packet      # every record, sent, received or estimated, goes through it
     while True:
-        run_gs(world, gs, 0.2)
+        session.run(0.2)
         print(logged[0], flush=True)
 """
 KILL_AFTER_RECORDS = 1500    # a few seconds of flight: well past a buffered writer's 8 KiB

@@ -26,53 +26,32 @@ FLY_S = 6.0
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     """(session.tlog, {(time_ms, observer, target): (valid, distance, bearing)} as the pipeline
-    estimated them at each control step, {time_ms: leader}, control steps). The loop does what
-    GroundStation's tasks do (links, cameras, control, roles, heartbeats), clocked by the World."""
+    estimated them at each control step, {time_ms: leader}, control steps). The real
+    GroundStation's own schedule (tick) flies, clocked by the World, with cameras."""
     from tests.reliability.conftest import lockstep_gs
 
     folder = tmp_path_factory.mktemp("gs")
     seen, leaders = {}, {}
+
+    def note(now, setpoints):
+        ms = int(round(now * 1e6)) // 1000
+        swarm = gs.pipeline.swarm
+        leaders[ms] = swarm.leader
+        for obs in gs.cfg.order:
+            tgt = swarm.follows(obs)
+            if tgt:
+                est = gs.pipeline.estimate(obs, tgt, now)
+                seen[(ms, obs, tgt)] = (est is not None and est.valid,
+                                        None if est is None else est.distance_m,
+                                        None if est is None else est.bearing_rad)
+
     with world_mod.World(3, seed=2, scenario="vee", livery="tinted") as world:
-        gs, _ = lockstep_gs(world, 3, log_dir=folder)
-        period = 1.0 / gs.cfg.formation.control_rate_hz
-        next_ctl = next_hb = next_roles = 0.0
-        frame_us, seq, steps = -1, 0, 0
-        while world.time_us < FLY_S * 1e6:
-            world.step(0.01)
-            now = gs.now()
-            for sysid, link in gs.links.items():
-                for msg in link.poll(now):
-                    gs._on_message(sysid, msg, now)
-            if world.frame_time_us != frame_us:            # the cameras, as CameraReader would
-                frame_us, seq = world.frame_time_us, seq + 1
-                for sysid in gs.cfg.order:
-                    gs.process_frame(sysid, seq, world.camera_frame(sysid)[0], now)
-            if now >= next_ctl:
-                gs.control_once(now)
-                steps += 1
-                ms = int(now * 1000)
-                swarm = gs.pipeline.swarm
-                leaders[ms] = swarm.leader
-                for obs in gs.cfg.order:
-                    tgt = swarm.follows(obs)
-                    if tgt:
-                        est = gs.pipeline.estimate(obs, tgt, now)
-                        seen[(ms, obs, tgt)] = (est is not None and est.valid,
-                                                None if est is None else est.distance_m,
-                                                None if est is None else est.bearing_rad)
-                next_ctl += period
-            if now >= next_roles:
-                gs.send_roles(now)
-                next_roles += 0.5
-            if now >= next_hb:
-                for sysid, link in gs.links.items():
-                    if sysid not in gs.compat:
-                        gs.request_version(sysid)
-                    link.send_heartbeat()
-                    gs.send_arm(sysid, True)
-                next_hb += 1.0
+        session, _ = lockstep_gs(world, 3, log_dir=folder, cameras=True)
+        gs = session.gs
+        gs.control_hooks.append(note)
+        session.run(FLY_S)
         gs.log.close()
-    return folder / "session.tlog", seen, leaders, steps
+    return folder / "session.tlog", seen, leaders, gs.stats.control_steps
 
 
 def records(tlog, dialect) -> dict:

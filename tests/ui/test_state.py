@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from groundstation.ui.state import place_formation
 from blimpspec.truth import parse_pose
+from groundstation.ui.state import place_formation
 from groundstation.ui.truth import TruthTail
 
 
