@@ -4,6 +4,8 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "hal/sensor.h"
+
 typedef struct {
     float gyro_rad_s[3];   /* [rad/s] body FRD angular rate */
     float accel_m_s2[3];   /* [m/s^2] body FRD specific force */
@@ -12,3 +14,5 @@ typedef struct {
 
 /* Latest sample. Returns false when the sensor has no new sample or has failed. */
 bool hal_imu_read(hal_imu_sample_t *out);
+/* HAL_SENSOR_OK while the IMU delivers trustworthy samples; otherwise why not. */
+hal_sensor_fault_t hal_imu_fault(void);

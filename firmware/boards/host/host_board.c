@@ -114,6 +114,10 @@ bool hal_altimeter_read(hal_altimeter_sample_t *out)
     return true;
 }
 
+/* The host board's sensors never fail on a bus (tests of those faults: boards/hostbus). */
+hal_sensor_fault_t hal_imu_fault(void) { return HAL_SENSOR_OK; }
+hal_sensor_fault_t hal_altimeter_fault(void) { return HAL_SENSOR_OK; }
+
 void hal_rotors_write(const float cmd[HAL_ROTOR_COUNT])
 {
     for (int i = 0; i < HAL_ROTOR_COUNT; i++) {

@@ -10,3 +10,6 @@ bool hal_altimeter_read(hal_altimeter_sample_t *out)
     *out = sitl.alt;
     return true;
 }
+
+/* The simulated altimeter never fails on a bus (its invalid readings come as valid = false). */
+hal_sensor_fault_t hal_altimeter_fault(void) { return HAL_SENSOR_OK; }

@@ -10,3 +10,6 @@ bool hal_imu_read(hal_imu_sample_t *out)
     *out = sitl.imu;
     return true;
 }
+
+/* The simulated IMU never fails on a bus (sensor faults are the stm32f405 drivers'). */
+hal_sensor_fault_t hal_imu_fault(void) { return HAL_SENSOR_OK; }

@@ -17,7 +17,8 @@
 /* ---- pins (all on the LQFP64 package) ----
  *   USART1  PA9 TX, PA10 RX (AF7)   port 0: telemetry radio, 115200 8N1, untrusted
  *   USART2  PA2 TX, PA3 RX (AF7)    port 1: wired link (USB-UART on the bench), 115200 8N1, trusted
- *   SPI1    PA5 SCK, PA6 MISO, PA7 MOSI (AF5), PA4 chip select (GPIO): ICM-42688-P IMU, mode 3
+ *   SPI1    PA5 SCK, PA6 MISO, PA7 MOSI (AF5), mode 3; chip selects (GPIO): PA4 the IMU
+ *           (ICM-42688-P, or a BMI088's accelerometer CSB1), PC4 a BMI088's gyroscope CSB2
  *   I2C1    PB8 SCL, PB9 SDA (AF4), 400 kHz: VL53L1X laser altimeter at 0x29, looking down
  *   TIM3    PC6 CH1 left, PC7 CH2 right, PC8 CH3 front, PC9 CH4 rear (AF2): rotor PWM
  *   ADC1    PC0 = IN10: battery through a 10k/3.3k divider (x 4.03)
@@ -26,7 +27,8 @@
 #define BOARD_UART_BAUD 115200u
 #define BOARD_RADIO_USART USART1
 #define BOARD_WIRED_USART USART2
-#define BOARD_SPI_CS_PIN 4u                 /* PA4 */
+#define BOARD_SPI_CS_PIN 4u                 /* PA4: BOARD_SPI_IMU */
+#define BOARD_SPI_CS2_PIN 4u                /* PC4: BOARD_SPI_IMU_GYRO */
 #define BOARD_VL53_ADDR 0x29u               /* 7-bit I2C address */
 #define BOARD_PWM_MIN_US 1000u              /* ESC pulse at command -1 */
 #define BOARD_PWM_MID_US 1500u              /* stopped (bidirectional ESC) */
@@ -150,11 +152,44 @@ typedef struct { volatile uint32_t SR, CR1, CR2, SMPR1, SMPR2, JOFR[4], HTR, LTR
 #define NVIC_ISER(n) REG32(0xE000E100u + 4u * (n))
 #define NVIC_IPR8(irq) (*(volatile uint8_t *)(0xE000E400u + (irq)))
 
-/* ---- board-internal API between the board's files (not the HAL) ---- */
+/* ---- board-internal API between the board's files (not the HAL) ----
+ * The sensor drivers (imu*.c, altimeter.c) and the storage records (storage.c) reach the hardware
+ * only through the bus and flash functions below: spi.c, i2c.c and flash.c implement them on the
+ * STM32F405, firmware/boards/hostbus/ on the host over datasheet models of the chips (tests). */
+typedef enum {
+    BOARD_BUS_OK = 0,
+    BOARD_BUS_NACK,       /* I2C: address or data byte not acknowledged */
+    BOARD_BUS_TIMEOUT,    /* the transfer did not complete within its bounded wait */
+} board_bus_t;
+
+/* SPI1 devices (one chip select each). */
+#define BOARD_SPI_IMU 0u        /* PA4 */
+#define BOARD_SPI_IMU_GYRO 1u   /* PC4 */
+void board_spi_init(void);
+/* Select dev, clock n bytes out of tx (0: zeros) while reading n into rx (0: dropped), deselect. */
+board_bus_t board_spi_xfer(uint8_t dev, const uint8_t *tx, uint8_t *rx, uint32_t n);
+
+void board_i2c_init(void);
+/* 16-bit register index (big-endian on the wire) then len data bytes. */
+board_bus_t board_i2c_write(uint8_t addr7, uint16_t reg, const uint8_t *data, uint32_t len);
+/* Register index, repeated START, len bytes (1 or 2: RM0090 27.3.3's procedures). */
+board_bus_t board_i2c_read(uint8_t addr7, uint16_t reg, uint8_t *buf, uint32_t len);
+
+/* Busy-wait at least us microseconds on hal_time_us (bounded: needs the SysTick running). */
+void board_delay_us(uint32_t us);
+
+/* The two storage sectors (0: sector 1, 1: sector 2), RM0090 3.6: erase sets every byte to 0xFF,
+ * programming only clears bits (32-bit words, offset a multiple of 4). */
+const uint8_t *board_flash_storage(int s);                 /* read view of sector s */
+void board_flash_begin(void);                              /* unlock */
+bool board_flash_erase_storage(int s);
+bool board_flash_program_storage(int s, uint32_t offset, const uint8_t *src, uint32_t n);
+void board_flash_end(void);                                /* lock, flush the data cache */
+
 void board_clock_init(void);       /* clock.c: PLL, flash wait states, SysTick at 1 kHz */
 uint32_t board_cycles(void);       /* clock.c: [SYSCLK cycles] free-running, wraps (for loop timing) */
 void board_serial_init(void);      /* serial.c */
-void board_imu_init(void);         /* imu.c: SPI1 + ICM-42688-P */
+void board_imu_init(void);         /* imu.c: SPI1 + ICM-42688-P or BMI088 (probed) */
 void board_altimeter_init(void);   /* altimeter.c: I2C1 + VL53L1X */
 void board_rotors_init(void);      /* rotors.c: TIM3 PWM, outputs at the stop pulse */
 void board_battery_init(void);     /* battery.c: ADC1 */

@@ -67,3 +67,9 @@ uint64_t hal_time_us(void)
     uint64_t ms = systick_snapshot(&val);
     return ms * 1000u + (uint64_t)((systick_reload - val) / (BOARD_SYSCLK_HZ / 1000000u));
 }
+
+void board_delay_us(uint32_t us)
+{
+    uint64_t until = hal_time_us() + us;
+    while (hal_time_us() < until) { }
+}

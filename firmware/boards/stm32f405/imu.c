@@ -1,101 +1,94 @@
-/* STM32F405 board, hal/imu.h: ICM-42688-P on SPI1, mode 3, 10.5 MHz (TDK DS-000347 rev 1.x:
- * 14.1 SPI, 15 register map bank 0: WHO_AM_I 0x75 = 0x47, PWR_MGMT0 0x4E, GYRO_CONFIG0 0x4F,
- * ACCEL_CONFIG0 0x50, INT_STATUS 0x2D, ACCEL_DATA_X1 0x1F.., big-endian). +-500 dps, +-4 g, 1 kHz.
- * Mounting: chip x forward, y left, z up, so body FRD = (x, -y, -z). In HIL mode (modules/hil.h)
- * the samples come from HIL_SENSOR instead. */
+/* STM32F405 board, hal/imu.h: the IMU on SPI1, whichever of the chips in imu_drivers[] answers first
+ * (imu_icm42688.c, imu_bmi088.c), and the checks that turn a misbehaving chip into a fault
+ * (hal_imu_fault) instead of samples: consecutive bus errors, no data-ready, the same raw sample
+ * over and over (a live MEMS sensor is never exactly still), an axis pinned at full scale (the
+ * ICM-42688-P also reads -32768 from a sensor that is off). Mounting: chip x forward, y left,
+ * z up, so body FRD = (x, -y, -z). In HIL mode (modules/hil.h) the samples come from HIL_SENSOR. */
 #include "hal/imu.h"
 
-#include "board.h"
+#include <string.h>
+
 #include "hal/clock.h"
+#include "imu_driver.h"
 #include "modules/hil.h"
 
-#define ICM_WHO_AM_I 0x75u
-#define ICM_WHO_AM_I_VALUE 0x47u
-#define ICM_DEVICE_CONFIG 0x11u
-#define ICM_INT_STATUS 0x2Du
-#define ICM_DATA_RDY (1u << 3)
-#define ICM_ACCEL_DATA_X1 0x1Fu
-#define ICM_PWR_MGMT0 0x4Eu
-#define ICM_GYRO_CONFIG0 0x4Fu
-#define ICM_ACCEL_CONFIG0 0x50u
-#define ICM_READ 0x80u
-#define ICM_GYRO_RAD_S_PER_LSB (3.14159265f / 180.0f / 65.5f)
-#define ICM_ACCEL_M_S2_PER_LSB (9.80665f / 8192.0f)
-#define SPI_WAIT 2000u
+#define IMU_BUS_ERRORS 5u           /* consecutive failed reads -> NO_ANSWER / BUS_TIMEOUT */
+#define IMU_DATA_TIMEOUT_US 50000u  /* no data-ready this long (50 ODR periods) -> NO_DATA */
+#define IMU_STUCK_SAMPLES 50u       /* identical raw samples in a row -> STUCK */
+#define IMU_RANGE_SAMPLES 10u       /* samples in a row with an axis at full scale -> OUT_OF_RANGE */
 
-static bool imu_ok;
+static const imu_driver_t *const imu_drivers[] = {&imu_icm42688, &imu_bmi088};
 
-static void cs(bool select) { GPIOA->BSRR = select ? (1u << (BOARD_SPI_CS_PIN + 16u)) : (1u << BOARD_SPI_CS_PIN); }
-
-static bool spi_xfer(uint8_t out, uint8_t *in)
-{
-    uint32_t i = 0;
-    while (!(SPI1->SR & SPI_SR_TXE)) if (++i > SPI_WAIT) return false;
-    SPI1->DR = out;
-    i = 0;
-    while (!(SPI1->SR & SPI_SR_RXNE)) if (++i > SPI_WAIT) return false;
-    *in = (uint8_t)SPI1->DR;
-    return true;
-}
-
-static bool icm_read(uint8_t reg, uint8_t *buf, uint32_t len)
-{
-    uint8_t dummy;
-    cs(true);
-    bool ok = spi_xfer(reg | ICM_READ, &dummy);
-    for (uint32_t k = 0; ok && k < len; k++) ok = spi_xfer(0, &buf[k]);
-    cs(false);
-    return ok;
-}
-
-static bool icm_write(uint8_t reg, uint8_t value)
-{
-    uint8_t dummy;
-    cs(true);
-    bool ok = spi_xfer(reg, &dummy) && spi_xfer(value, &dummy);
-    cs(false);
-    return ok;
-}
-
-static void delay_cycles(uint32_t n) { for (volatile uint32_t i = 0; i < n; i++) { } }
+static struct {
+    const imu_driver_t *drv;     /* the chip found, or NULL */
+    hal_sensor_fault_t init_fault;
+    uint32_t bus_errors, same, saturated;
+    board_bus_t last_error;
+    int16_t last_raw[6];
+    uint64_t last_data_us;
+} imu;
 
 void board_imu_init(void)
 {
-    RCC->AHB1ENR |= RCC_AHB1_GPIOA;
-    RCC->APB2ENR |= RCC_APB2_SPI1;
-    board_gpio_af(GPIOA, 5, 5);
-    board_gpio_af(GPIOA, 6, 5);
-    board_gpio_af(GPIOA, 7, 5);
-    board_gpio_output(GPIOA, BOARD_SPI_CS_PIN);
-    cs(false);
-    /* master, CPOL 1, CPHA 1, f_PCLK2 / 8 = 10.5 MHz, software NSS */
-    SPI1->CR1 = (1u << 0) | (1u << 1) | (1u << 2) | (2u << 3) | (1u << 8) | (1u << 9);
-    SPI1->CR1 |= 1u << 6;   /* SPE */
-    uint8_t who = 0;
-    imu_ok = icm_write(ICM_DEVICE_CONFIG, 0x01u);   /* soft reset; 1 ms before the next write */
-    delay_cycles(BOARD_SYSCLK_HZ / 4000u);
-    imu_ok = imu_ok && icm_read(ICM_WHO_AM_I, &who, 1) && who == ICM_WHO_AM_I_VALUE;
-    if (!imu_ok) return;   /* absent (as in QEMU): hal_imu_read says so; HIL may take over */
-    imu_ok = icm_write(ICM_GYRO_CONFIG0, (2u << 5) | 6u) &&    /* +-500 dps, 1 kHz */
-             icm_write(ICM_ACCEL_CONFIG0, (2u << 5) | 6u) &&   /* +-4 g, 1 kHz */
-             icm_write(ICM_PWR_MGMT0, 0x0Fu);                  /* gyro and accel low-noise mode */
+    memset(&imu, 0, sizeof imu);
+    board_spi_init();
+    imu.init_fault = HAL_SENSOR_NO_ANSWER;
+    for (size_t k = 0; k < sizeof imu_drivers / sizeof imu_drivers[0]; k++) {
+        hal_sensor_fault_t f = imu_drivers[k]->init();
+        if (f == HAL_SENSOR_OK) { imu.drv = imu_drivers[k]; break; }
+        /* keep the most telling reason: a chip that answered beats a bus with nobody on it */
+        if (imu.init_fault == HAL_SENSOR_NO_ANSWER) imu.init_fault = f;
+    }
+    imu.init_fault = imu.drv ? HAL_SENSOR_OK : imu.init_fault;
+    imu.last_data_us = hal_time_us();
 }
 
-static float be16(const uint8_t *p) { return (float)(int16_t)((uint16_t)(p[0] << 8) | p[1]); }
+hal_sensor_fault_t hal_imu_fault(void)
+{
+    if (hil_active()) return HAL_SENSOR_OK;
+    if (!imu.drv) return imu.init_fault;
+    if (imu.bus_errors >= IMU_BUS_ERRORS)
+        return imu.last_error == BOARD_BUS_NACK ? HAL_SENSOR_NO_ANSWER : HAL_SENSOR_BUS_TIMEOUT;
+    if (hal_time_us() - imu.last_data_us > IMU_DATA_TIMEOUT_US) return HAL_SENSOR_NO_DATA;
+    if (imu.same >= IMU_STUCK_SAMPLES) return HAL_SENSOR_STUCK;
+    if (imu.saturated >= IMU_RANGE_SAMPLES) return HAL_SENSOR_OUT_OF_RANGE;
+    return HAL_SENSOR_OK;
+}
+
+static bool at_full_scale(const int16_t raw[6])
+{
+    for (int k = 0; k < 6; k++) if (raw[k] == INT16_MIN || raw[k] == INT16_MAX) return true;
+    return false;
+}
 
 bool hal_imu_read(hal_imu_sample_t *out)
 {
     if (hil_active()) return hil_imu_read(out);
-    if (!imu_ok) return false;
-    uint8_t status = 0, d[12];
-    if (!icm_read(ICM_INT_STATUS, &status, 1) || !(status & ICM_DATA_RDY)) return false;
-    if (!icm_read(ICM_ACCEL_DATA_X1, d, sizeof d)) return false;
-    out->accel_m_s2[0] = be16(&d[0]) * ICM_ACCEL_M_S2_PER_LSB;
-    out->accel_m_s2[1] = -be16(&d[2]) * ICM_ACCEL_M_S2_PER_LSB;
-    out->accel_m_s2[2] = -be16(&d[4]) * ICM_ACCEL_M_S2_PER_LSB;
-    out->gyro_rad_s[0] = be16(&d[6]) * ICM_GYRO_RAD_S_PER_LSB;
-    out->gyro_rad_s[1] = -be16(&d[8]) * ICM_GYRO_RAD_S_PER_LSB;
-    out->gyro_rad_s[2] = -be16(&d[10]) * ICM_GYRO_RAD_S_PER_LSB;
-    out->time_us = hal_time_us();
+    if (!imu.drv) return false;
+    bool ready = false;
+    int16_t raw[6];
+    board_bus_t r = imu.drv->read(&ready, raw);
+    if (r != BOARD_BUS_OK) {
+        if (imu.bus_errors < UINT32_MAX) imu.bus_errors++;
+        imu.last_error = r;
+        return false;
+    }
+    imu.bus_errors = 0;
+    if (!ready) return false;
+    imu.last_data_us = hal_time_us();
+    bool same = memcmp(raw, imu.last_raw, sizeof raw) == 0;
+    memcpy(imu.last_raw, raw, sizeof raw);
+    imu.same = same ? (imu.same < UINT32_MAX ? imu.same + 1u : imu.same) : 0u;
+    imu.saturated = at_full_scale(raw) ? (imu.saturated < UINT32_MAX ? imu.saturated + 1u : imu.saturated) : 0u;
+    /* a clipped sample or a frozen chip gives no sample at all: the attitude filter coasts */
+    if (imu.saturated > 0u || imu.same >= IMU_STUCK_SAMPLES) return false;
+    float a = imu.drv->accel_m_s2_per_count, g = imu.drv->gyro_rad_s_per_count;
+    out->accel_m_s2[0] = (float)raw[0] * a;
+    out->accel_m_s2[1] = -(float)raw[1] * a;
+    out->accel_m_s2[2] = -(float)raw[2] * a;
+    out->gyro_rad_s[0] = (float)raw[3] * g;
+    out->gyro_rad_s[1] = -(float)raw[4] * g;
+    out->gyro_rad_s[2] = -(float)raw[5] * g;
+    out->time_us = imu.last_data_us;
     return true;
 }

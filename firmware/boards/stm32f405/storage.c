@@ -1,5 +1,5 @@
 /* STM32F405 board, hal/storage.h: both slots live together in one record, kept in flash sectors 1
- * and 2 used in turn (RM0090 3.6: sector erase, 32-bit programming). A save writes the whole record
+ * and 2 used in turn (RM0090 3.6: sector erase, 32-bit programming, through flash.c). A save writes the whole record
  * into the sector not holding the newest one: data, then header with sequence number and CRC-32,
  * then the commit word last. Load takes the valid record (commit word, CRC) with the highest
  * sequence number, so a power cut at any point of a save leaves the previous record in force. */
@@ -8,11 +8,8 @@
 #include <string.h>
 
 #include "board.h"
-#include "hal/clock.h"
 
 #define STORAGE_COMMIT 0x52545342u           /* "BSTR" */
-#define STORAGE_ERASE_TIMEOUT_US 2000000u   /* RM0090 / DS8626: 16 KiB sector erase, max 500 ms */
-#define STORAGE_WRITE_TIMEOUT_US 1000u
 
 typedef struct {
     uint32_t seq;
@@ -26,13 +23,10 @@ _Static_assert(sizeof(record_header_t) == DATA_OFFSET, "record header is 16 byte
 _Static_assert(DATA_OFFSET + HAL_STORAGE_SLOTS * HAL_STORAGE_SLOT_SIZE <= BOARD_STORAGE_SECTOR_BYTES,
                "a record fits one sector");
 
-static const uint32_t sector_addr[2] = {BOARD_STORAGE_A, BOARD_STORAGE_B};
-static const uint32_t sector_num[2] = {BOARD_STORAGE_SECTOR_A, BOARD_STORAGE_SECTOR_B};
-
-static const record_header_t *header_at(int s) { return (const record_header_t *)sector_addr[s]; }
+static const record_header_t *header_at(int s) { return (const record_header_t *)(const void *)board_flash_storage(s); }
 static const uint8_t *slot_data(int s, int slot)
 {
-    return (const uint8_t *)(sector_addr[s] + DATA_OFFSET + (uint32_t)slot * HAL_STORAGE_SLOT_SIZE);
+    return board_flash_storage(s) + DATA_OFFSET + (uint32_t)slot * HAL_STORAGE_SLOT_SIZE;
 }
 
 static uint32_t crc32_update(uint32_t crc, const uint8_t *p, size_t n)
@@ -82,61 +76,6 @@ bool hal_storage_load(hal_storage_slot_t slot, void *buf, size_t len)
     return true;
 }
 
-/* ---- flash programming (RM0090 3.6.2 - 3.6.4) ---- */
-
-static bool flash_wait(uint32_t timeout_us)
-{
-    uint64_t start = hal_time_us();
-    while (FLASH->SR & FLASH_SR_BSY) {
-        board_watchdog_kick();
-        if (hal_time_us() - start > timeout_us) return false;
-    }
-    return (FLASH->SR & FLASH_SR_ERRORS) == 0;
-}
-
-static void flash_unlock(void)
-{
-    if (FLASH->CR & FLASH_CR_LOCK) {
-        FLASH->KEYR = FLASH_KEY1;
-        FLASH->KEYR = FLASH_KEY2;
-    }
-    FLASH->SR = FLASH_SR_ERRORS | 1u;   /* clear stale error flags and EOP */
-}
-
-static bool flash_erase_sector(uint32_t sector)
-{
-    if (!flash_wait(STORAGE_WRITE_TIMEOUT_US)) return false;
-    FLASH->CR = FLASH_CR_PSIZE_X32 | FLASH_CR_SER | (sector << FLASH_CR_SNB_SHIFT);
-    FLASH->CR |= FLASH_CR_STRT;
-    bool ok = flash_wait(STORAGE_ERASE_TIMEOUT_US);
-    FLASH->CR = 0;
-    return ok;
-}
-
-static bool flash_program(uint32_t addr, const uint8_t *src, size_t n)
-{
-    FLASH->CR = FLASH_CR_PSIZE_X32 | FLASH_CR_PG;
-    bool ok = true;
-    for (size_t off = 0; ok && off < n; off += 4) {
-        uint32_t word = 0xFFFFFFFFu;
-        memcpy(&word, src + off, n - off < 4 ? n - off : 4);
-        *(volatile uint32_t *)(addr + off) = word;
-        ok = flash_wait(STORAGE_WRITE_TIMEOUT_US);
-    }
-    FLASH->CR = 0;
-    return ok;
-}
-
-/* After an erase or program the data cache may still hold the old contents (RM0090 3.5.4):
- * reset it (with DCEN off) before reading the sector back. */
-static void flash_flush_data_cache(void)
-{
-    uint32_t acr = FLASH->ACR;
-    FLASH->ACR = acr & ~(1u << 10);           /* DCEN off */
-    FLASH->ACR = (acr & ~(1u << 10)) | (1u << 12);   /* DCRST */
-    FLASH->ACR = acr & ~(1u << 12);           /* DCEN back as it was */
-}
-
 bool hal_storage_save(hal_storage_slot_t slot, const void *buf, size_t len)
 {
     if (slot >= HAL_STORAGE_SLOTS || len > HAL_STORAGE_SLOT_SIZE) return false;
@@ -151,15 +90,14 @@ bool hal_storage_save(hal_storage_slot_t slot, const void *buf, size_t len)
     }
     h.crc = record_crc(h.seq, h.len, data);
 
-    flash_unlock();
-    bool ok = flash_erase_sector(sector_num[dst]);
+    board_flash_begin();
+    bool ok = board_flash_erase_storage(dst);
     for (int k = 0; ok && k < HAL_STORAGE_SLOTS; k++) {
-        ok = flash_program(sector_addr[dst] + DATA_OFFSET + (uint32_t)k * HAL_STORAGE_SLOT_SIZE, data[k], h.len[k]);
+        ok = board_flash_program_storage(dst, DATA_OFFSET + (uint32_t)k * HAL_STORAGE_SLOT_SIZE, data[k], h.len[k]);
     }
-    ok = ok && flash_program(sector_addr[dst], (const uint8_t *)&h, DATA_OFFSET - 4u);   /* all but commit */
-    ok = ok && flash_program(sector_addr[dst] + DATA_OFFSET - 4u, (const uint8_t *)&h.commit, 4u);
-    FLASH->CR = FLASH_CR_LOCK;
-    flash_flush_data_cache();
+    ok = ok && board_flash_program_storage(dst, 0, (const uint8_t *)&h, DATA_OFFSET - 4u);   /* all but commit */
+    ok = ok && board_flash_program_storage(dst, DATA_OFFSET - 4u, (const uint8_t *)&h.commit, 4u);
+    board_flash_end();
     /* read back: the new record must be the newest valid one and hold exactly what was asked */
     return ok && newest() == dst && memcmp(slot_data(dst, (int)slot), buf, len) == 0;
 }
