@@ -74,5 +74,18 @@ $(FW_BUILD)/sitl/libblimpfw_sitl.so: $(FW_SRC_LIST) $(FW_SITL_SRCS) $(FW_HEADERS
 .PHONY: fw-sitl
 fw-sitl: dialect $(FW_BUILD)/sitl/libblimpfw_sitl.so
 
+# hostbus: the STM32F405 board's own sensor drivers and storage records (the files below, as
+# flashed) + portable firmware + boards/hostbus (the board's bus and flash API over datasheet models
+# of the ICM-42688-P, BMI088, VL53L1X and the F405 flash), for tests/board (docs/board.md).
+FW_HOSTBUS_STM32 := $(addprefix $(FW_DIR)/boards/stm32f405/,imu.c imu_icm42688.c imu_bmi088.c altimeter.c storage.c)
+FW_HOSTBUS_SRCS := $(FW_PORTABLE_SRCS) $(FW_HOSTBUS_STM32) $(wildcard $(FW_DIR)/boards/hostbus/*.c)
+$(FW_BUILD)/hostbus/libblimpfw_hostbus.so: $(FW_SRC_LIST) $(FW_HOSTBUS_SRCS) $(FW_HEADERS) \
+		$(wildcard $(FW_DIR)/boards/hostbus/*.h) $(DIALECT_STAMP) $(FW_GENERATED)
+	@mkdir -p $(@D)
+	$(CC) $(FW_HOST_CFLAGS) -shared -o $@ $(FW_HOSTBUS_SRCS) -lm
+
+.PHONY: fw-hostbus
+fw-hostbus: dialect $(FW_BUILD)/hostbus/libblimpfw_hostbus.so
+
 # The STM32F405 flight image (make firmware): rules in the board's folder.
 -include $(FW_DIR)/boards/stm32f405/board.mk

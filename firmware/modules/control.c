@@ -73,12 +73,18 @@ void control_update(control_state_t *s, const control_params_t *p, const control
         break;
     }
 
-    pid_input_t pit = {.setpoint = pitch_target, .measurement = in->pitch_rad,
-                       .measurement_rate = in->pitch_rate_rad_s, .has_rate = true};
-    float pitch_torque = pid_update(&s->pitch, &p->pitch, &pit, dt_s);
-    swing_input_t sw = {.roll_rate_rad_s = in->roll_rate_rad_s,
-                        .pitch_rate_rad_s = in->pitch_rate_rad_s};
-    pitch_torque += swing_update(&s->swing, &p->swing, &sw, dt_s);
+    float pitch_torque = 0.0f;
+    if (in->attitude_ok) {
+        pid_input_t pit = {.setpoint = pitch_target, .measurement = in->pitch_rad,
+                           .measurement_rate = in->pitch_rate_rad_s, .has_rate = true};
+        pitch_torque = pid_update(&s->pitch, &p->pitch, &pit, dt_s);
+        swing_input_t sw = {.roll_rate_rad_s = in->roll_rate_rad_s,
+                            .pitch_rate_rad_s = in->pitch_rate_rad_s};
+        pitch_torque += swing_update(&s->swing, &p->swing, &sw, dt_s);
+    } else {   /* frozen attitude and rates would hold a stale torque: leave pitch alone */
+        pid_reset(&s->pitch);
+        swing_reset(&s->swing);
+    }
 
     s->wrench[MIXER_FX] = fx;
     s->wrench[MIXER_FZ] = fz;

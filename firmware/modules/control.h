@@ -27,6 +27,7 @@ typedef struct {
     float pitch_rad, pitch_rate_rad_s, roll_rate_rad_s; /* attitude estimate */
     float height_m, climb_rate_m_s;                     /* altitude estimate (up positive) */
     bool height_ok;
+    bool attitude_ok;          /* false (IMU fault): no pitch torque, neither loop nor swing damping */
 } control_input_t;
 
 typedef struct {

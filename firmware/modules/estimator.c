@@ -44,9 +44,13 @@ void estimator_update(estimator_t *e, const estimator_params_t *p, float dt_s)
             }
         }
         e->accel_up_m_s2 = att_filter_accel_up_m_s2(&e->att, imu.accel_m_s2);
-    } else if (e->imu_missing < UINT32_MAX) {
-        e->imu_missing++;
+        e->imu_age_s = 0.0f;
+    } else {
+        if (e->imu_missing < UINT32_MAX) e->imu_missing++;
+        if (e->imu_age_s < 1e6f) e->imu_age_s += dt_s;
     }
+    e->imu_fault = hal_imu_fault();
+    e->alt_fault = hal_altimeter_fault();
 
     alt_kf_input_t alt_in;
     memset(&alt_in, 0, sizeof alt_in);
@@ -65,5 +69,28 @@ void estimator_update(estimator_t *e, const estimator_params_t *p, float dt_s)
 
 uint8_t estimator_health(const estimator_t *e, const estimator_params_t *p)
 {
-    return (uint8_t)(att_filter_health(&e->att, &p->att) | alt_kf_health(&e->alt, &p->alt));
+    uint8_t h = (uint8_t)(att_filter_health(&e->att, &p->att) | alt_kf_health(&e->alt, &p->alt));
+    /* the attitude filter cannot see a silent IMU (it only ages while it gets samples) */
+    if (!estimator_imu_ok(e, p)) h &= (uint8_t)~ATT_FILTER_HEALTH_OK;
+    if (e->alt_fault != HAL_SENSOR_OK) h &= (uint8_t)~ALT_KF_HEALTH_HEIGHT_OK;
+    return h;
+}
+
+bool estimator_imu_ok(const estimator_t *e, const estimator_params_t *p)
+{
+    return e->have_imu && e->imu_fault == HAL_SENSOR_OK && e->imu_age_s < p->att.acc_timeout_s;
+}
+
+const char *estimator_fault_name(hal_sensor_fault_t f)
+{
+    switch (f) {
+    case HAL_SENSOR_OK: return "ok";
+    case HAL_SENSOR_NO_ANSWER: return "no answer";
+    case HAL_SENSOR_WRONG_ID: return "wrong chip id";
+    case HAL_SENSOR_BUS_TIMEOUT: return "bus timeout";
+    case HAL_SENSOR_NO_DATA: return "no data-ready";
+    case HAL_SENSOR_STUCK: return "stuck data";
+    case HAL_SENSOR_OUT_OF_RANGE: return "out of range";
+    default: return "unknown";
+    }
 }

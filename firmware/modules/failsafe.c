@@ -98,7 +98,7 @@ const char *failsafe_flag_name(uint16_t bit)
     case FAILSAFE_LINK_LOST: return "link lost";
     case FAILSAFE_LOW_BATTERY: return "low battery";
     case FAILSAFE_LOOP_OVERRUN: return "loop overrun";
-    case FAILSAFE_ESTIMATOR: return "height estimate unhealthy";
+    case FAILSAFE_ESTIMATOR: return "estimator unhealthy";
     default: return "unknown";
     }
 }

@@ -29,6 +29,7 @@ static struct {
     uint32_t period_us;
     uint64_t last_us;
     bool started;
+    hal_sensor_fault_t imu_fault, alt_fault;   /* as last reported by STATUSTEXT */
 } fw;
 
 static void load_params(void)
@@ -142,6 +143,17 @@ static void report_failsafe(uint16_t changed, uint16_t flags)
     }
 }
 
+/* One STATUSTEXT per change of a sensor's fault (at boot too: a sensor absent from the start). */
+static void report_sensor(const char *name, hal_sensor_fault_t now, hal_sensor_fault_t *reported)
+{
+    if (now == *reported) return;
+    char text[50];
+    if (now != HAL_SENSOR_OK) snprintf(text, sizeof text, "%s fault: %s", name, estimator_fault_name(now));
+    else snprintf(text, sizeof text, "%s ok", name);
+    link_statustext(now != HAL_SENSOR_OK ? LINK_SEVERITY_CRITICAL : LINK_SEVERITY_NOTICE, text);
+    *reported = now;
+}
+
 static void run_gyro_calibration(commander_state_t *cmd)
 {
     if (cmd->cal_requested) {
@@ -182,6 +194,9 @@ void fw_step(uint64_t now_us)
     estimator_update(&fw.est, &fw.est_p, dt_s);
     uint8_t health = estimator_health(&fw.est, &fw.est_p);
     bool height_ok = (health & ALT_KF_HEALTH_HEIGHT_OK) != 0;
+    bool attitude_ok = estimator_imu_ok(&fw.est, &fw.est_p);
+    report_sensor("IMU", fw.est.imu_fault, &fw.imu_fault);
+    report_sensor("altimeter", fw.est.alt_fault, &fw.alt_fault);
 
     link_update(now_us);
 
@@ -190,7 +205,8 @@ void fw_step(uint64_t now_us)
         .have_setpoint = cmd->have_setpoint, .last_setpoint_us = cmd->last_setpoint_us,
         .have_link = cmd->have_link, .last_link_us = cmd->last_link_us,
         .battery_v = hal_battery_voltage_v(), .overrun = overrun,
-        .height_ok = height_ok, .height_m = fw.est.alt.x[0],
+        /* ESTIMATOR: the height estimate unhealthy, or the IMU silent (a frozen attitude) */
+        .height_ok = height_ok && attitude_ok, .height_m = fw.est.alt.x[0],
     };
     uint16_t changed = failsafe_update(&fw.fs, &fw.fs_p, &fin, now_us);
     report_failsafe(changed, fw.fs.flags);
@@ -203,6 +219,7 @@ void fw_step(uint64_t now_us)
         .pitch_rad = fw.est.att.pitch_rad, .pitch_rate_rad_s = fw.est.att.rate_rad_s[1],
         .roll_rate_rad_s = fw.est.att.rate_rad_s[0],
         .height_m = fw.est.alt.x[0], .climb_rate_m_s = fw.est.alt.x[1], .height_ok = height_ok,
+        .attitude_ok = attitude_ok,
     };
     control_update(&fw.ctl, &fw.ctl_p, &cin, dt_s);
     hal_rotors_write(fw.ctl.rotor);

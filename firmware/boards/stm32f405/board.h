@@ -53,7 +53,7 @@
 #define BOARD_CHIP_ID 0x413u                /* DBGMCU_IDCODE DEV_ID of the STM32F405/407 */
 
 /* ---- registers ---- */
-#define REG32(addr) (*(volatile uint32_t *)(addr))
+#define REG32(addr) (*(volatile uint32_t *)(uintptr_t)(addr))
 
 typedef struct { volatile uint32_t CR, PLLCFGR, CFGR, CIR, AHB1RSTR, AHB2RSTR, AHB3RSTR, r0, APB1RSTR,
                  APB2RSTR, r1[2], AHB1ENR, AHB2ENR, AHB3ENR, r2, APB1ENR, APB2ENR, r3[2], AHB1LPENR,
@@ -150,7 +150,7 @@ typedef struct { volatile uint32_t SR, CR1, CR2, SMPR1, SMPR2, JOFR[4], HTR, LTR
 #define SCB_AIRCR REG32(0xE000ED0Cu)
 #define SCB_CPACR REG32(0xE000ED88u)
 #define NVIC_ISER(n) REG32(0xE000E100u + 4u * (n))
-#define NVIC_IPR8(irq) (*(volatile uint8_t *)(0xE000E400u + (irq)))
+#define NVIC_IPR8(irq) (*(volatile uint8_t *)(uintptr_t)(0xE000E400u + (irq)))
 
 /* ---- board-internal API between the board's files (not the HAL) ----
  * The sensor drivers (imu*.c, altimeter.c) and the storage records (storage.c) reach the hardware
