@@ -43,6 +43,8 @@ static struct {
     board_bus_t last_error;
     uint8_t last[3];              /* status, range [mm] big-endian */
     uint64_t last_data_us;
+    bool waiting;                 /* reads have found no new data since wait_since_us */
+    uint64_t wait_since_us;
 } alt;
 
 static hal_sensor_fault_t bus_fault(board_bus_t r)
@@ -93,6 +95,7 @@ void board_altimeter_init(void)
 {
     board_i2c_init();
     alt.bus_errors = alt.same = alt.invalid = 0;
+    alt.waiting = false;
     alt.init_fault = vl53_init();
     alt.ok = alt.init_fault == HAL_SENSOR_OK;
     alt.last_data_us = hal_time_us();
@@ -103,7 +106,7 @@ hal_sensor_fault_t hal_altimeter_fault(void)
     if (hil_active()) return HAL_SENSOR_OK;
     if (!alt.ok) return alt.init_fault;
     if (alt.bus_errors >= ALT_BUS_ERRORS) return bus_fault(alt.last_error);
-    if (hal_time_us() - alt.last_data_us > ALT_DATA_TIMEOUT_US) return HAL_SENSOR_NO_DATA;
+    if (alt.waiting && hal_time_us() - alt.wait_since_us > ALT_DATA_TIMEOUT_US) return HAL_SENSOR_NO_DATA;
     if (alt.same >= ALT_STUCK_READINGS) return HAL_SENSOR_STUCK;
     if (alt.invalid >= ALT_RANGE_READINGS) return HAL_SENSOR_OUT_OF_RANGE;
     return HAL_SENSOR_OK;
@@ -118,7 +121,10 @@ bool hal_altimeter_read(hal_altimeter_sample_t *out)
     bool ready = false;
     uint8_t status = 0, mm[2] = {0};
     board_bus_t r = vl53_data_ready(&ready);
-    if (r == BOARD_BUS_OK && !ready) return false;
+    if (r == BOARD_BUS_OK && !ready) {
+        if (!alt.waiting) { alt.waiting = true; alt.wait_since_us = hal_time_us(); }
+        return false;
+    }
     if (r == BOARD_BUS_OK) r = vl53_read(VL53_RANGE_STATUS, &status, 1);
     if (r == BOARD_BUS_OK) r = vl53_read(VL53_RANGE_MM, mm, 2);
     if (r == BOARD_BUS_OK) r = vl53_write8(VL53_INT_CLEAR, 1);
@@ -128,14 +134,15 @@ bool hal_altimeter_read(hal_altimeter_sample_t *out)
         return false;
     }
     alt.bus_errors = 0;
+    alt.waiting = false;
     alt.last_data_us = hal_time_us();
     uint16_t range_mm = (uint16_t)((uint16_t)(mm[0] << 8) | mm[1]);
     bool same = alt.last[0] == status && alt.last[1] == mm[0] && alt.last[2] == mm[1];
     alt.last[0] = status;
     alt.last[1] = mm[0];
     alt.last[2] = mm[1];
-    alt.same = same ? bump(alt.same) : 0u;
     bool valid = (status & 0x1Fu) == VL53_RAW_STATUS_VALID && range_mm <= VL53_RANGE_MAX_MM;
+    alt.same = same && valid ? bump(alt.same) : 0u;   /* "no target" repeats honestly: not frozen */
     alt.invalid = valid ? 0u : bump(alt.invalid);
     out->range_m = (float)range_mm * 0.001f;
     out->valid = valid && alt.same < ALT_STUCK_READINGS;   /* a frozen reading is no reading */

@@ -22,10 +22,12 @@ static const imu_driver_t *const imu_drivers[] = {&imu_icm42688, &imu_bmi088};
 static struct {
     const imu_driver_t *drv;     /* the chip found, or NULL */
     hal_sensor_fault_t init_fault;
-    uint32_t bus_errors, same, saturated;
+    uint32_t bus_errors, same[2], saturated;   /* same[0] accelerometer, same[1] gyroscope */
     board_bus_t last_error;
     int16_t last_raw[6];
     uint64_t last_data_us;
+    bool waiting;                 /* reads have found no new data since wait_since_us */
+    uint64_t wait_since_us;
 } imu;
 
 void board_imu_init(void)
@@ -49,8 +51,8 @@ hal_sensor_fault_t hal_imu_fault(void)
     if (!imu.drv) return imu.init_fault;
     if (imu.bus_errors >= IMU_BUS_ERRORS)
         return imu.last_error == BOARD_BUS_NACK ? HAL_SENSOR_NO_ANSWER : HAL_SENSOR_BUS_TIMEOUT;
-    if (hal_time_us() - imu.last_data_us > IMU_DATA_TIMEOUT_US) return HAL_SENSOR_NO_DATA;
-    if (imu.same >= IMU_STUCK_SAMPLES) return HAL_SENSOR_STUCK;
+    if (imu.waiting && hal_time_us() - imu.wait_since_us > IMU_DATA_TIMEOUT_US) return HAL_SENSOR_NO_DATA;
+    if (imu.same[0] >= IMU_STUCK_SAMPLES || imu.same[1] >= IMU_STUCK_SAMPLES) return HAL_SENSOR_STUCK;
     if (imu.saturated >= IMU_RANGE_SAMPLES) return HAL_SENSOR_OUT_OF_RANGE;
     return HAL_SENSOR_OK;
 }
@@ -74,14 +76,22 @@ bool hal_imu_read(hal_imu_sample_t *out)
         return false;
     }
     imu.bus_errors = 0;
-    if (!ready) return false;
+    if (!ready) {
+        if (!imu.waiting) { imu.waiting = true; imu.wait_since_us = hal_time_us(); }
+        return false;
+    }
+    imu.waiting = false;
     imu.last_data_us = hal_time_us();
-    bool same = memcmp(raw, imu.last_raw, sizeof raw) == 0;
+    bool stuck = false;
+    for (int k = 0; k < 2; k++) {   /* each sensor apart: a frozen gyro beside a live accelerometer */
+        bool same = memcmp(&raw[3 * k], &imu.last_raw[3 * k], 3 * sizeof raw[0]) == 0;
+        imu.same[k] = same ? (imu.same[k] < UINT32_MAX ? imu.same[k] + 1u : imu.same[k]) : 0u;
+        stuck = stuck || imu.same[k] >= IMU_STUCK_SAMPLES;
+    }
     memcpy(imu.last_raw, raw, sizeof raw);
-    imu.same = same ? (imu.same < UINT32_MAX ? imu.same + 1u : imu.same) : 0u;
     imu.saturated = at_full_scale(raw) ? (imu.saturated < UINT32_MAX ? imu.saturated + 1u : imu.saturated) : 0u;
     /* a clipped sample or a frozen chip gives no sample at all: the attitude filter coasts */
-    if (imu.saturated > 0u || imu.same >= IMU_STUCK_SAMPLES) return false;
+    if (imu.saturated > 0u || stuck) return false;
     float a = imu.drv->accel_m_s2_per_count, g = imu.drv->gyro_rad_s_per_count;
     out->accel_m_s2[0] = (float)raw[0] * a;
     out->accel_m_s2[1] = -(float)raw[1] * a;

@@ -92,6 +92,7 @@ static board_bus_t bmi_sample(bool *ready, int16_t raw[6])
 {
     uint8_t status = 0, a[6], g[6];
     board_bus_t r = bmi_read(BOARD_SPI_IMU, ACC_STATUS, &status, 1);
+    if (r == BOARD_BUS_OK && status == 0xFFu) r = BOARD_BUS_NACK;   /* bits 6:0 are reserved (0): nobody there */
     *ready = r == BOARD_BUS_OK && (status & ACC_DRDY);
     if (!*ready) return r;
     r = bmi_read(BOARD_SPI_IMU, ACC_X_LSB, a, sizeof a);

@@ -12,7 +12,8 @@ typedef struct {
     const char *name;
     /* Probe and configure: HAL_SENSOR_OK, or why not (NO_ANSWER, WRONG_ID, BUS_TIMEOUT). */
     hal_sensor_fault_t (*init)(void);
-    /* One read: *ready false when no new sample; raw = accel x y z, gyro x y z [counts]. */
+    /* One read: *ready false when no new sample; raw = accel x y z, gyro x y z [counts].
+     * BOARD_BUS_NACK stands for "nobody answers" on SPI too (a status with reserved bits set). */
     board_bus_t (*read)(bool *ready, int16_t raw[6]);
     float accel_m_s2_per_count;   /* at the range init configured */
     float gyro_rad_s_per_count;

@@ -59,6 +59,7 @@ static board_bus_t icm_sample(bool *ready, int16_t raw[6])
 {
     uint8_t status = 0, d[12];
     board_bus_t r = icm_read(ICM_INT_STATUS, &status, 1);
+    if (r == BOARD_BUS_OK && status == 0xFFu) r = BOARD_BUS_NACK;   /* bit 7 is reserved (0): MISO floats high, nobody there */
     *ready = r == BOARD_BUS_OK && (status & ICM_DATA_RDY);
     if (!*ready) return r;
     r = icm_read(ICM_ACCEL_DATA_X1, d, sizeof d);
