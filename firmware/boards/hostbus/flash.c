@@ -2,16 +2,16 @@
  * RM0090 3.6): a sector erase sets every byte to 0xFF, programming can only clear bits (the
  * stored byte becomes old & new), words are programmed at 4-byte-aligned offsets. Power can fail
  * after any flash event: each byte programmed is one event (a word can stop half-written), and an
- * erase is HOSTBUS_FLASH_ERASE_STEPS events that clear the sector from its end towards its start,
- * so the record header and its commit word at the start are the last bytes an erase reaches (the
- * hardest case for the records). After the cut nothing changes any more and every call fails. */
+ * erase is HOSTBUS_FLASH_ERASE_STEPS events, each clearing 4 of the sector's 4096 words in a
+ * scattered order (word i * 1237 mod 4096): an erase cut short leaves any mix of erased and old
+ * words, the record header's words (sequence number, lengths, CRC, commit) erased one at a time.
+ * After the cut nothing changes any more and every call fails. */
 #include <string.h>
 
 #include "../stm32f405/board.h"
 #include "models.h"
 
 #define SECTOR HOSTBUS_FLASH_SECTOR_BYTES
-#define CHUNK (SECTOR / HOSTBUS_FLASH_ERASE_STEPS)
 
 static struct {
     _Alignas(4) uint8_t mem[2][SECTOR];
@@ -51,9 +51,13 @@ void board_flash_end(void) { }
 bool board_flash_erase_storage(int s)
 {
     if (s != 0 && s != 1) return false;
-    for (uint32_t k = HOSTBUS_FLASH_ERASE_STEPS; k-- > 0;) {
+    const uint32_t words = SECTOR / 4u, per_step = words / HOSTBUS_FLASH_ERASE_STEPS;
+    for (uint32_t k = 0; k < HOSTBUS_FLASH_ERASE_STEPS; k++) {
         if (!event()) return false;
-        memset(f.mem[s] + k * CHUNK, 0xFF, CHUNK);
+        for (uint32_t j = 0; j < per_step; j++) {
+            uint32_t w = ((k * per_step + j) * 1237u) % words;   /* 1237 is odd: a permutation */
+            memset(f.mem[s] + 4u * w, 0xFF, 4);
+        }
     }
     return true;
 }

@@ -51,7 +51,7 @@ void hostbus_set_battery_v(float volts);
 
 /* The flash model: the two storage sectors. */
 #define HOSTBUS_FLASH_SECTOR_BYTES 16384u
-#define HOSTBUS_FLASH_ERASE_STEPS 1024u   /* an erase clears the sector in these many chunks */
+#define HOSTBUS_FLASH_ERASE_STEPS 1024u   /* an erase clears the sector in these many steps of 4 words */
 void hostbus_flash_load(int s, const uint8_t *data);   /* preload a whole sector */
 void hostbus_flash_read(int s, uint8_t *out);           /* copy a whole sector out */
 /* Power fails after `events` more flash events (one per byte programmed, one per erase chunk);
