@@ -84,8 +84,14 @@ $(FW_BUILD)/hostbus/libblimpfw_hostbus.so: $(FW_SRC_LIST) $(FW_HOSTBUS_SRCS) $(F
 	@mkdir -p $(@D)
 	$(CC) $(FW_HOST_CFLAGS) -shared -o $@ $(FW_HOSTBUS_SRCS) -lm
 
-.PHONY: fw-hostbus
+$(FW_BUILD)/hostbus-san/libblimpfw_hostbus.so: $(FW_SRC_LIST) $(FW_HOSTBUS_SRCS) $(FW_HEADERS) \
+		$(wildcard $(FW_DIR)/boards/hostbus/*.h) $(DIALECT_STAMP) $(FW_GENERATED)
+	@mkdir -p $(@D)
+	$(CC) $(FW_SAN_CFLAGS) -shared -o $@ $(FW_HOSTBUS_SRCS) -lm
+
+.PHONY: fw-hostbus fw-hostbus-san
 fw-hostbus: dialect $(FW_BUILD)/hostbus/libblimpfw_hostbus.so
+fw-hostbus-san: dialect $(FW_BUILD)/hostbus-san/libblimpfw_hostbus.so
 
 # The STM32F405 flight image (make firmware): rules in the board's folder.
 -include $(FW_DIR)/boards/stm32f405/board.mk

@@ -7,13 +7,16 @@ from __future__ import annotations
 
 import ctypes as C
 import math
+import os
 import subprocess
 from pathlib import Path
 
 from tests.firmware.hostboard import HOLD, Setpoint, VehicleStatus
 
 REPO = Path(__file__).resolve().parents[2]
-LIB = REPO / "build" / "firmware" / "hostbus" / "libblimpfw_hostbus.so"
+# BLIMP_HOSTBUS_VARIANT=hostbus-san: the ASan + UBSan build (test_hostbus_sanitized.py)
+VARIANT = os.environ.get("BLIMP_HOSTBUS_VARIANT", "hostbus")
+LIB = REPO / "build" / "firmware" / VARIANT / "libblimpfw_hostbus.so"
 G = 9.80665
 
 ICM42688, BMI088, VL53L1X = 1, 2, 4
@@ -44,10 +47,11 @@ def load() -> C.CDLL:
     """Build (make fw-hostbus) and load the library once per process."""
     global _lib
     if _lib is None:
-        proc = subprocess.run(["make", "--no-print-directory", "-s", "fw-hostbus"], cwd=REPO,
+        target = "fw-hostbus-san" if VARIANT == "hostbus-san" else "fw-hostbus"
+        proc = subprocess.run(["make", "--no-print-directory", "-s", target], cwd=REPO,
                               capture_output=True, text=True)
         if proc.returncode != 0:
-            raise AssertionError(f"make fw-hostbus failed:\n{proc.stdout}\n{proc.stderr}")
+            raise AssertionError(f"make {target} failed:\n{proc.stdout}\n{proc.stderr}")
         lib = C.CDLL(str(LIB))
         u8, u16, u32, u64, sz, f = C.c_uint8, C.c_uint16, C.c_uint32, C.c_uint64, C.c_size_t, C.c_float
         sigs = {
