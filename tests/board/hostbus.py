@@ -33,7 +33,8 @@ SENSOR_GYRO, SENSOR_ACCEL, SENSOR_LASER = 0x01, 0x02, 0x100   # MAV_SYS_STATUS_S
 
 
 class ImuSample(C.Structure):
-    _fields_ = [("gyro_rad_s", C.c_float * 3), ("accel_m_s2", C.c_float * 3), ("time_us", C.c_uint64)]
+    _fields_ = [("gyro_rad_s", C.c_float * 3), ("accel_m_s2", C.c_float * 3),
+                ("time_us", C.c_uint64)]
 
 
 class AltSample(C.Structure):
@@ -53,9 +54,11 @@ def load() -> C.CDLL:
         if proc.returncode != 0:
             raise AssertionError(f"make {target} failed:\n{proc.stdout}\n{proc.stderr}")
         lib = C.CDLL(str(LIB))
-        u8, u16, u32, u64, sz, f = C.c_uint8, C.c_uint16, C.c_uint32, C.c_uint64, C.c_size_t, C.c_float
+        u8, u16, u32, u64 = C.c_uint8, C.c_uint16, C.c_uint32, C.c_uint64
+        sz, f = C.c_size_t, C.c_float
         sigs = {
-            "hostbus_reset": ([], None), "hostbus_attach": ([u32], None), "hostbus_boot": ([], None),
+            "hostbus_reset": ([], None), "hostbus_attach": ([u32], None),
+            "hostbus_boot": ([], None),
             "hostbus_set_time_us": ([u64], None), "hostbus_fault": ([C.c_int, C.c_int, u32], None),
             "hostbus_imu_set": ([f * 3, f * 3], None), "hostbus_imu_noise": ([u32], None),
             "hostbus_range_set": ([f], None), "hostbus_icm_reg": ([u8], u8),
@@ -69,7 +72,8 @@ def load() -> C.CDLL:
             "hostbus_flash_cut_after": ([C.c_int64], None), "hostbus_flash_cut": ([], C.c_bool),
             "hostbus_flash_events": ([], u64),
             "hal_time_us": ([], u64), "hal_imu_read": ([C.POINTER(ImuSample)], C.c_bool),
-            "hal_imu_fault": ([], C.c_int), "hal_altimeter_read": ([C.POINTER(AltSample)], C.c_bool),
+            "hal_imu_fault": ([], C.c_int),
+            "hal_altimeter_read": ([C.POINTER(AltSample)], C.c_bool),
             "hal_altimeter_fault": ([], C.c_int),
             "hal_storage_load": ([C.c_int, C.c_char_p, sz], C.c_bool),
             "hal_storage_save": ([C.c_int, C.c_char_p, sz], C.c_bool),

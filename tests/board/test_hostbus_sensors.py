@@ -9,10 +9,37 @@ from __future__ import annotations
 import pytest
 
 from tests.board.hostbus import (
-    ATTITUDE_OK, BMI088, BUS_TIMEOUT, DEV_ALT, DEV_IMU, DEV_IMU_GYRO, F_FREEZE, F_NO_BOOT, F_NO_DRDY,
-    F_SILENT, F_TIMEOUT, F_WRONG_ID, FAULT_WORDS, FS_ESTIMATOR, G, HEIGHT_OK, ICM42688, NO_ANSWER,
-    NO_DATA, OK, OUT_OF_RANGE, SENSOR_ACCEL, SENSOR_GYRO, SENSOR_LASER, STUCK, VL53L1X, WRONG_ID, Blimp,
-    close, vec)
+    ATTITUDE_OK,
+    BMI088,
+    BUS_TIMEOUT,
+    DEV_ALT,
+    DEV_IMU,
+    DEV_IMU_GYRO,
+    F_FREEZE,
+    F_NO_BOOT,
+    F_NO_DRDY,
+    F_SILENT,
+    F_TIMEOUT,
+    F_WRONG_ID,
+    FAULT_WORDS,
+    FS_ESTIMATOR,
+    HEIGHT_OK,
+    ICM42688,
+    NO_ANSWER,
+    NO_DATA,
+    OK,
+    OUT_OF_RANGE,
+    SENSOR_ACCEL,
+    SENSOR_GYRO,
+    SENSOR_LASER,
+    STUCK,
+    VL53L1X,
+    WRONG_ID,
+    Blimp,
+    G,
+    close,
+    vec,
+)
 
 
 def test_each_chip_is_configured_as_its_datasheet_says():
@@ -53,8 +80,10 @@ def test_imu_reports_a_known_acceleration_and_rate_in_si_units_body_frd(chip):
         s = b.imu()
         assert s is not None, (chip, accel_chip)
         # one count of quantisation (<= 1.8e-3 m/s^2, 2.7e-4 rad/s) + the datasheet's 65.5 vs 65.536
-        assert close(s.accel_m_s2, accel_frd, 2e-3 + 1e-3 * max(map(abs, accel_frd))), (chip, list(s.accel_m_s2))
-        assert close(s.gyro_rad_s, gyro_frd, 3e-4 + 1e-3 * max(map(abs, gyro_frd))), (chip, list(s.gyro_rad_s))
+        tol_a = 2e-3 + 1e-3 * max(map(abs, accel_frd))
+        tol_g = 3e-4 + 1e-3 * max(map(abs, gyro_frd))
+        assert close(s.accel_m_s2, accel_frd, tol_a), (chip, list(s.accel_m_s2))
+        assert close(s.gyro_rad_s, gyro_frd, tol_g), (chip, list(s.gyro_rad_s))
 
 
 def test_altimeter_reports_the_range_in_metres_and_flags_beyond_its_reach():
@@ -127,9 +156,10 @@ def _inject(b: Blimp, dev, fault, arg):
         b.lib.hostbus_fault(dev, fault, arg)
 
 
-@pytest.mark.parametrize("case,chip,dev,fault,arg,at_boot,want,sensor", FAULTS, ids=[f[0] for f in FAULTS])
-def test_each_sensor_fault_ends_in_a_health_flag_and_the_failsafe(dialect, case, chip, dev, fault, arg,
-                                                                  at_boot, want, sensor):
+@pytest.mark.parametrize("case,chip,dev,fault,arg,at_boot,want,sensor", FAULTS,
+                         ids=[f[0] for f in FAULTS])
+def test_each_sensor_fault_ends_in_a_health_flag_and_the_failsafe(dialect, case, chip, dev, fault,
+                                                                  arg, at_boot, want, sensor):
     other = VL53L1X if sensor == "IMU" else ICM42688
     b = Blimp(chip | other, boot_faults=[(dev, fault, arg)] if at_boot else [], dialect=dialect)
     assert b.boot_us < 1_000_000, "the bring-up's waits are bounded"   # [us] of model time

@@ -15,11 +15,8 @@ import zlib
 from tests.board.hostbus import REPO, SECTOR, Blimp
 from tools.flash import storage as st
 
-PARAMS = json.loads((REPO / "build/firmware/gen/params.json").read_text())["params"] \
-    if (REPO / "build/firmware/gen/params.json").exists() else None
 LOAD_OK, LOAD_EMPTY = 0, 1
 SLOT_PARAMS, SLOT_SIGNING = 0, 1
-CUTS_TRIED: list[int] = []
 
 
 def signing_block(key: bytes, ts: int) -> bytes:
@@ -45,9 +42,10 @@ def new_values(table, shift: int) -> dict[int, float]:
 
 class Campaign:
     def __init__(self):
-        self.b = Blimp()
+        self.b = Blimp()   # builds the library, and with it build/firmware/gen/params.json
         self.lib = self.b.lib
-        self.count = len(PARAMS)
+        self.params = json.loads((REPO / "build/firmware/gen/params.json").read_text())["params"]
+        self.count = len(self.params)
 
     def flash(self) -> tuple[bytes, bytes]:
         out = []
@@ -70,7 +68,7 @@ class Campaign:
 
     def apply(self, values: dict[int, float]):
         for i, v in values.items():
-            assert self.lib.param_set(i, C.c_float(v)), (PARAMS[i]["name"], v)
+            assert self.lib.param_set(i, C.c_float(v)), (self.params[i]["name"], v)
 
     def save_params(self, values, cut_after: int) -> None:
         self.apply(values)
@@ -107,13 +105,13 @@ class Campaign:
 
 
 def test_every_power_cut_of_every_save_boots_the_old_or_the_new_set():
-    assert PARAMS is not None, "make fw-hostbus generates params.json"
     c = Campaign()
-    set_a, set_b, set_c = (new_values(PARAMS, k) for k in range(3))
+    set_a, set_b, set_c = (new_values(c.params, k) for k in range(3))
     blank = (b"\xff" * SECTOR, b"\xff" * SECTOR)
-    key1, key2 = signing_block(bytes(range(1, 33)), 10**12), signing_block(bytes(range(50, 82)), 2 * 10**12)
-    by_name = {p["name"]: p for p in PARAMS}
-    wrapped = st.record(0xFFFFFFFF, [st.params_block({n: by_name[n]["default"] for n in ("SYSID",)}), key1])
+    key1 = signing_block(bytes(range(1, 33)), 10**12)
+    key2 = signing_block(bytes(range(50, 82)), 2 * 10**12)
+    by_name = {p["name"]: p for p in c.params}
+    wrapped = st.record(0xFFFFFFFF, [st.params_block({"SYSID": by_name["SYSID"]["default"]}), key1])
 
     def state_after(*steps):
         c.boot(blank)
@@ -125,13 +123,15 @@ def test_every_power_cut_of_every_save_boots_the_old_or_the_new_set():
         # the first save ever: blank flash (old = defaults, nothing stored) -> set A in sector 0
         ("first save", blank, lambda k: c.save_params(set_a, k)),
         # the second: A in sector 0 -> B into the blank sector 1
-        ("second save", state_after(lambda k: c.save_params(set_a, k)), lambda k: c.save_params(set_b, k)),
+        ("second save", state_after(lambda k: c.save_params(set_a, k)),
+         lambda k: c.save_params(set_b, k)),
         # the third: both sectors hold records -> the older one (A) is erased and rewritten with C
         ("third save, erasing the older record",
          state_after(lambda k: c.save_params(set_a, k), lambda k: c.save_params(set_b, k)),
          lambda k: c.save_params(set_c, k)),
         # the sequence number wraps (0xFFFFFFFF -> 0), a key beside the parameters is carried over
-        ("save across the sequence wrap", (wrapped, b"\xff" * SECTOR), lambda k: c.save_params(set_a, k)),
+        ("save across the sequence wrap", (wrapped, b"\xff" * SECTOR),
+         lambda k: c.save_params(set_a, k)),
         # a key saved beside stored parameters: the parameters ride along unchanged, the key is
         # the old or the new one
         ("key save beside stored parameters",
@@ -141,6 +141,5 @@ def test_every_power_cut_of_every_save_boots_the_old_or_the_new_set():
     total = 0
     for name, before, save in cases:
         total += c.run(name, before, save)
-    CUTS_TRIED.append(total)
     print(f"power cuts tried: {total} in {len(cases)} saves, corrupt boots: 0")
     assert total > 5 * 1024
