@@ -1,8 +1,9 @@
 /* STM32F405 board, hal/storage.h: both slots live together in one record, kept in flash sectors 1
- * and 2 used in turn (RM0090 3.6: sector erase, 32-bit programming, through flash.c). A save writes the whole record
- * into the sector not holding the newest one: data, then header with sequence number and CRC-32,
- * then the commit word last. Load takes the valid record (commit word, CRC) with the highest
- * sequence number, so a power cut at any point of a save leaves the previous record in force. */
+ * and 2 used in turn (RM0090 3.6: sector erase, 32-bit programming; the flash API of board.h, in
+ * flash.c). A save writes the whole record into the sector not holding the newest one: data, then
+ * header with sequence number and CRC-32, then the commit word last. Load takes the valid record
+ * (commit word, CRC) with the highest sequence number, so a power cut at any point of a save
+ * leaves the previous record in force (tests/board/test_storage_powercut.py cuts at every byte). */
 #include "hal/storage.h"
 
 #include <string.h>
