@@ -266,8 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--wired-pty", metavar="DIR", default=None,
                      help="also serve each blimp's wired serial port (trusted: SETUP_SIGNING, "
                      "blimp-gs keys install) as a pseudo-terminal at DIR/blimpK")
-    run.add_argument("--qemu", action="store_true",
-                     help="fly the flashed STM32F405 image in QEMU over HIL (docs/board.md)")
+    run.add_argument("--qemu", action="store_true", help=argparse.SUPPRESS)  # blimp-flash hil
     sub.add_parser("experiment", add_help=False,
                    help="the paper's Table I experiment (blimp-sitl experiment --help)")
     return ap
@@ -286,10 +285,10 @@ def run(args) -> int:
     if not 1 <= args.blimps <= 12:
         print(f"blimp-sitl: --blimps must be in 1..12, got {args.blimps}", file=sys.stderr)
         return 2
-    if args.qemu:   # the flashed image in QEMU over HIL: tools/flash/hil.py (issue 8)
-        from tools.flash.hil import run_swarm
-        return run_swarm(args.blimps, args.seed, args.scenario, args.host,
-                         args.mavlink_port_base, args.duration)
+    if args.qemu:   # the simulator does not import the board tools (they import it)
+        print("blimp-sitl: the flashed image in QEMU is `blimp-flash hil --blimps N` now "
+              "(docs/board.md)", file=sys.stderr)
+        return 2
     params = SimParams()
     if args.aruco:
         params = replace(params, camera=replace(params.camera, aruco=True))

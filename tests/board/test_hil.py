@@ -179,7 +179,7 @@ def test_qemu_image_holds_height_within_10_cm_for_30_s_in_hil(board):
 
 
 def test_qemu_swarm_each_blimp_on_its_own_udp_port_with_its_own_sysid(image):
-    # `blimp-sitl run --qemu`: N flashed images in QEMU, each flying its airframe over HIL and
+    # `blimp-flash hil`: N flashed images in QEMU, each flying its airframe over HIL and
     # reached like any simulated blimp (UDP base+k), each with the SYSID preloaded in its flash
     from tools.flash.hil import run_swarm
     from tools.flash.qemu import qemu_missing_reason

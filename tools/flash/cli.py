@@ -3,6 +3,7 @@
   blimp-flash dfu IMAGE                         through USB DFU with dfu-util (when installed)
   blimp-flash info IMAGE                        the image header (board, version, dialect, CRC)
   blimp-flash version URL                       AUTOPILOT_VERSION of a running blimp (MAVLink)
+  blimp-flash hil --blimps N                    N flashed images in QEMU flying simulated airframes
 An image is refused before anything is erased when its header is missing or corrupt, or names
 another chip or board; the storage sectors (parameters, signing key) are never erased."""
 
@@ -166,6 +167,18 @@ def cmd_version(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_hil(a: argparse.Namespace) -> int:
+    from tools.flash.hil import run_swarm
+
+    if not 1 <= a.blimps <= 12:
+        print(f"blimp-flash hil: --blimps must be in 1..12, got {a.blimps}", file=sys.stderr)
+        return 2
+    try:
+        return run_swarm(a.blimps, a.seed, a.scenario, a.host, a.mavlink_port_base, a.duration)
+    except KeyboardInterrupt:
+        return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="blimp-flash", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -191,6 +204,16 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("url", help="pymavlink URL: tcp:HOST:PORT, udpin:0.0.0.0:14550, /dev/ttyUSB0")
     v.add_argument("--timeout", type=float, default=5.0)
     v.set_defaults(fn=cmd_version)
+    h = sub.add_parser("hil", help="fly N flashed images in QEMU over HIL (docs/board.md)")
+    h.add_argument("--blimps", type=int, default=3, help="number of boards (1..12)")
+    h.add_argument("--seed", type=int, default=0)
+    h.add_argument("--scenario", default="line", help="a blimp-sitl scenario (line, vee, ...)")
+    h.add_argument("--host", default="127.0.0.1")
+    h.add_argument("--mavlink-port-base", type=int, default=14560,
+                   help="blimp k's radio on UDP host:base+k")
+    h.add_argument("--duration", type=float, default=float("inf"),
+                   help="[s] of wall-clock time (default: until Ctrl-C)")
+    h.set_defaults(fn=cmd_hil)
     a = p.parse_args(argv)
     try:
         return a.fn(a)

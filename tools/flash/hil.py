@@ -7,7 +7,7 @@ wired USART; the rotor commands it sends back as HIL_ACTUATOR_CONTROLS drive its
              HIL_ACTUATOR_CONTROLS; QEMU's guest clock runs at 0.85-0.95 of the wall clock)
   run_swarm  N boards (each its SYSID preloaded in flash), physics on the wall clock, each
              board's radio USART on UDP port base+k, like blimp-sitl's own blimps
-             (`blimp-sitl run --qemu`)."""
+             (`blimp-flash hil`)."""
 
 from __future__ import annotations
 
@@ -160,7 +160,7 @@ def run_swarm(n: int, seed: int = 0, scenario: str = "line", host: str = "127.0.
 
     missing = qemu_missing_reason()
     if missing or not IMAGE.exists():
-        print(f"blimp-sitl --qemu: {missing or f'no image at {IMAGE}: run `make firmware`'}",
+        print(f"blimp-flash hil: {missing or f'no image at {IMAGE}: run `make firmware`'}",
               file=sys.stderr)
         return 1
     boards: list[QemuBlimp] = []
@@ -180,7 +180,7 @@ def run_swarm(n: int, seed: int = 0, scenario: str = "line", host: str = "127.0.
         links = [HilLink(b, world, k + 1, max(1, round(sensor_hz / 25.0)))
                  for k, b in enumerate(boards)]
         peers: list[tuple | None] = [None] * n
-        print(f"blimp-sitl --qemu: {n} STM32F405 images in QEMU (HIL), scenario {scenario}, "
+        print(f"blimp-flash hil: {n} STM32F405 images in QEMU (HIL), scenario {scenario}, "
               f"seed {seed}", file=out, flush=True)
         for k in range(1, n + 1):
             print(f"  blimp {k}: mavlink udp:{host}:{mavlink_base + k} (sysid {k})", file=out,
