@@ -277,10 +277,10 @@ class Pipeline:
         now = {(a.kind, a.sysid): a for a in self._own_alerts(t_s)}
         for key, alert in now.items():
             if key not in self._own_alert_keys:
-                self.events.emit(AlertRaised(t_s, alert.kind, alert.sysid, alert.text))
+                self.events.emit(AlertRaised(t_s, alert.sysid, alert.kind, alert.text))
         for key, alert in self._own_alert_keys.items():
             if key not in now:
-                self.events.emit(AlertCleared(t_s, alert.kind, alert.sysid, alert.text))
+                self.events.emit(AlertCleared(t_s, alert.sysid, alert.kind, alert.text))
         self._own_alert_keys = now
 
     # -- views ---------------------------------------------------------------------------------

@@ -80,42 +80,37 @@ class Switched(SwarmEvent):
 
 
 @dataclass(frozen=True)
-class SearchStarted(SwarmEvent):
+class BlimpEvent(SwarmEvent):
+    """An event about one blimp."""
     blimp: int
-    target: int
-    ui_kind: ClassVar[str | None] = "role"
 
     @property
     def sysid(self) -> int:
         return self.blimp
+
+
+@dataclass(frozen=True)
+class SearchStarted(BlimpEvent):
+    target: int
+    ui_kind: ClassVar[str | None] = "role"
 
     def text(self) -> str:
         return f"blimp {self.blimp} lost blimp {self.target}: searching"
 
 
 @dataclass(frozen=True)
-class SearchEnded(SwarmEvent):
-    blimp: int
+class SearchEnded(BlimpEvent):
     target: int
     ui_kind: ClassVar[str | None] = "role"
-
-    @property
-    def sysid(self) -> int:
-        return self.blimp
 
     def text(self) -> str:
         return f"blimp {self.blimp} sees blimp {self.target}: following"
 
 
 @dataclass(frozen=True)
-class Rebooted(SwarmEvent):
-    blimp: int
+class Rebooted(BlimpEvent):
     searching_for: int               # 0: it leads (a swarm of one)
     ui_kind: ClassVar[str | None] = "role"
-
-    @property
-    def sysid(self) -> int:
-        return self.blimp
 
     def text(self) -> str:
         if self.searching_for:
@@ -124,32 +119,22 @@ class Rebooted(SwarmEvent):
 
 
 @dataclass(frozen=True)
-class AlertRaised(SwarmEvent):
+class AlertRaised(BlimpEvent):
     kind: Any                        # swarm.AlertKind
-    blimp: int
     message: str
     ui_kind: ClassVar[str | None] = "alert"
     in_log: ClassVar[bool] = False
-
-    @property
-    def sysid(self) -> int:
-        return self.blimp
 
     def text(self) -> str:
         return self.message
 
 
 @dataclass(frozen=True)
-class AlertCleared(SwarmEvent):
+class AlertCleared(BlimpEvent):
     kind: Any
-    blimp: int
     message: str                     # the alert's last text
     ui_kind: ClassVar[str | None] = "alert-cleared"
     in_log: ClassVar[bool] = False
-
-    @property
-    def sysid(self) -> int:
-        return self.blimp
 
     def text(self) -> str:
         return f"cleared: {self.message}"

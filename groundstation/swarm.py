@@ -368,9 +368,9 @@ class Swarm:
         key = (kind, sysid) if kind is not AlertKind.LEADER_SELECTION else (kind, 0)
         old = self.s.alerts.get(key)
         if old is not None and old.sysid != sysid:      # the selection error changed blimp
-            self._emit(AlertCleared(t_s, old.kind, old.sysid, old.text))
+            self._emit(AlertCleared(t_s, old.sysid, old.kind, old.text))
         if old is None or old.sysid != sysid:
-            self._emit(AlertRaised(t_s, kind, sysid, text))
+            self._emit(AlertRaised(t_s, sysid, kind, text))
         self.s.alerts[key] = Alert(kind, sysid, text, old.since_s if old and old.sysid == sysid
                                    else t_s)
 
@@ -378,7 +378,7 @@ class Swarm:
         for key in list(self.s.alerts):
             if key[0] is kind and (sysid is None or self.s.alerts[key].sysid == sysid):
                 gone = self.s.alerts.pop(key)
-                self._emit(AlertCleared(self._t_s, gone.kind, gone.sysid, gone.text))
+                self._emit(AlertCleared(self._t_s, gone.sysid, gone.kind, gone.text))
 
     # -- BLIMP_SWARM_ROLE --------------------------------------------------------------------------
 

@@ -9,6 +9,17 @@ import math
 
 import pytest
 
+from groundstation.events import (
+    AlertCleared,
+    AlertRaised,
+    Rebooted,
+    SearchEnded,
+    SearchStarted,
+    SwitchCancelled,
+    Switched,
+    SwitchRefused,
+    SwitchRequested,
+)
 from groundstation.swarm import (
     AlertKind,
     Phase,
@@ -213,3 +224,55 @@ def test_role_message_packs_with_the_dialect(dialect):
     assert list(msg.role[:3]) == [dialect.BLIMP_ROLE_FOLLOWER, dialect.BLIMP_ROLE_LEADER,
                                   dialect.BLIMP_ROLE_SEARCHING]
     assert list(msg.follows[:3]) == [2, 0, 2]
+
+
+EVENT_CASES = [
+    # (case, what happens after a steady start at t=0, the events it emits, in order)
+    # a switch with mutual visibility: asked, then done (epoch 1); 3 cannot see 2, so it searches
+    ("switch", lambda s: (s.request_switch(2, 1.0, "operator"),
+                          s.tick(1.5, sees_from(ALL - {(3, 2)}))),
+     [SwitchRequested(1.0, 2, "operator"), Switched(1.5, 1, 2, 1)]),
+    # a request naming no blimp of the swarm: refused, and the alert raised
+    ("refused", lambda s: s.request_switch(7, 1.0),
+     [SwitchRefused(1.0, 7, "blimp 7 is not in the swarm"),
+      AlertRaised(1.0, 7, AlertKind.SWITCH_REFUSED, "blimp 7 is not in the swarm")]),
+    # a blind leader: asked, the selection error raised; cancelled: the error cleared
+    ("cancelled", lambda s: (s.request_switch(3, 1.0), s.tick(1.1, sees_from(ALL - {(1, 3)})),
+                             s.cancel_switch(2.0)),
+     [SwitchRequested(1.0, 3, "operator"),
+      AlertRaised(1.1, 1, AlertKind.LEADER_SELECTION,
+                  "blimp 1 cannot see blimp 3: yaw the leader to bring it into view"),
+      SwitchCancelled(2.0, 3),
+      AlertCleared(2.0, 1, AlertKind.LEADER_SELECTION,
+                   "blimp 1 cannot see blimp 3: yaw the leader to bring it into view")]),
+    # a follower loses its leader and finds it again
+    ("search", lambda s: (s.tick(1.0, sees_from(ALL - {(2, 1)})), s.tick(2.0, sees_from(ALL))),
+     [SearchStarted(1.0, 2, 1), SearchEnded(2.0, 2, 1)]),
+    # a follower restarts in flight: it searches for its leader (REBOOTED raised), finds it
+    ("reboot", lambda s: (s.rejoin(3, 1.0), s.tick(1.5, sees_from(ALL))),
+     [AlertRaised(1.0, 3, AlertKind.REBOOTED,
+                  "blimp 3 rebooted in flight: rejoining as a follower"),
+      Rebooted(1.0, 3, 1),
+      AlertCleared(1.5, 3, AlertKind.REBOOTED,
+                   "blimp 3 rebooted in flight: rejoining as a follower"),
+      SearchEnded(1.5, 3, 1)]),
+]
+
+
+@pytest.mark.parametrize("case,happens,events", EVENT_CASES, ids=[c[0] for c in EVENT_CASES])
+def test_the_swarm_emits_typed_events(case, happens, events):
+    s = steady()
+    start = s.events.count
+    happens(s)
+    assert [e for _, e in s.events.since(start)] == events
+
+
+def test_the_log_is_the_rendering_of_the_events():
+    s = steady()
+    s.request_switch(2, 1.0, "assistant")
+    s.tick(1.25, sees_from(ALL - {(3, 2)}))
+    s.tick(2.5, sees_from(ALL))
+    # alerts and refusals are not log lines; switches and searches are, with their times
+    assert s.log_lines()[-3:] == ["1.00 switch to 2 asked (assistant)",
+                                  "1.25 leader 1 -> 2 (epoch 1)",
+                                  "2.50 blimp 3 sees blimp 2: following"]

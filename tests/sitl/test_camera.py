@@ -1,7 +1,7 @@
 """The nose camera against paper eq (1) and the visual identity contract (blimpspec/identity.py):
 the band's vertical extent l_f = f * D / depth at several distances, bearings and headings, its
-centre on the pinhole projection (eqs 2-3), occlusion by a nearer blimp, the field-of-view edges, the
-band hidden end-on, image noise, the identity table and the optional ArUco marker.
+centre on the pinhole projection (eqs 2-3), occlusion by a nearer blimp, the field-of-view edges,
+the band hidden end-on, image noise, the identity table and the optional ArUco marker.
 """
 
 from __future__ import annotations
