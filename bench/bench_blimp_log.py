@@ -17,7 +17,6 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-os.environ.setdefault("MAVLINK20", "1")
 
 import mavlink_dialect  # noqa: E402
 from tools.blimp_log import pymavlink_shim  # noqa: E402

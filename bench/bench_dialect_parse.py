@@ -3,10 +3,8 @@ messages per second through the generated Python module, one core. Prints one li
 
 from __future__ import annotations
 
-import os
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
 import mavlink_dialect  # noqa: E402
 
 

@@ -8,13 +8,11 @@ one signed); link_frames and link_keyed take records: a control byte, then one f
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-os.environ.setdefault("MAVLINK20", "1")
 
 import mavlink_dialect  # noqa: E402
 

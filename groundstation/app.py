@@ -268,7 +268,7 @@ class Pipeline:
 
     def slot_bearing(self, sysid: int, target: int) -> float:
         """psi_setpoint of eq (8) for this follower (formation.slot_bearing)."""
-        return formation.slot_bearing(self.cfg.formation, self.cfg.order, self.swarm.s.follows,
+        return formation.slot_bearing(self.cfg.formation, self.cfg.order, self.swarm.following,
                                       sysid, target)
 
     def _note_alerts(self, t_s: float) -> None:

@@ -199,6 +199,11 @@ class Swarm:
         return self.s.follows[sysid]
 
     @property
+    def following(self) -> dict[int, int]:
+        """Whom each blimp follows or searches for (0: none), by system id (a copy)."""
+        return dict(self.s.follows)
+
+    @property
     def pending(self) -> int:
         return self.s.pending if self.s.phase is Phase.PENDING else 0
 

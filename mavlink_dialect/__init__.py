@@ -21,6 +21,10 @@ import types
 from pathlib import Path
 from typing import Any
 
+# pymavlink picks MAVLink 1 or 2 when mavutil is first imported, from MAVLINK20: this is the one
+# place that sets it; import this package before pymavlink's mavutil.
+os.environ.setdefault("MAVLINK20", "1")
+
 NAME = "blimp"
 XML_PATH = Path(__file__).resolve().parent / "blimp.xml"
 REPO_ROOT = XML_PATH.parent.parent
@@ -145,7 +149,6 @@ def load() -> types.ModuleType:
     global _loaded
     if _loaded is not None:
         return _loaded
-    os.environ.setdefault("MAVLINK20", "1")
     generate()
     spec = importlib.util.spec_from_file_location("blimp_mavlink_dialect", python_module_path())
     assert spec and spec.loader

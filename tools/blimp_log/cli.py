@@ -13,8 +13,6 @@ import sys
 import time
 from collections.abc import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
-
 import mavlink_dialect  # noqa: E402
 from tools.blimp_log import dump as dump_mod  # noqa: E402
 from tools.blimp_log.reader import NOT_A_TLOG, ReadReport, TlogReader  # noqa: E402

@@ -10,7 +10,6 @@ another chip or board; the storage sectors (parameters, signing key) are never e
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import subprocess
 import sys
@@ -128,10 +127,9 @@ def cmd_info(a: argparse.Namespace) -> int:
 def query_version(url: str, timeout_s: float = 5.0) -> tuple[int, int]:
     """(sysid, flight_sw_version) from the first blimp that answers a request for
     AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE 148) at url (pymavlink URL: tcp:, udpin:, serial)."""
-    os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    import mavlink_dialect
+    import mavlink_dialect  # before mavutil: it sets MAVLINK20
 
     d = mavlink_dialect.load()
     conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, input=False,
