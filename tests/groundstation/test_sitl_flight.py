@@ -123,7 +123,8 @@ def test_lockstep_flight_is_deterministic():
         with World(3, seed=4, scenario="triangle", livery="tinted") as world:
             session = LockstepSession(world, sitl_config(3, tinted=True),
                                       ScriptedPilot(COURSE, params=PilotParams(cruise=0.35)))
-            return [repr((s.t_s, s.roles, s.estimated_m, s.positions)) for s in session.run(8.0)]
+            session.run(8.0)
+            return [repr((s.t_s, s.roles, s.estimated_m, s.positions)) for s in session.samples]
 
     first, second = flight(), flight()  # repr: NaN (no estimate yet) compares unequal to itself
     assert len(first) == 161 and first == second  # 20 Hz control from t = 0.01 s to 8 s
