@@ -16,6 +16,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 
 import mavlink_dialect  # noqa: E402
+from groundstation.link import verifying_mavlink  # noqa: E402
 
 KEY_BYTES = 32
 SIGNING_EPOCH_UNIX_S = 1420070400        # 2015-01-01, MAVLink signing timestamps count from it
@@ -93,7 +94,7 @@ def verify_key(transport: Any, key: bytes, sysid: int,
     tx.signing.link_id = sysid & 0xFF
     tx.signing.timestamp = signing_timestamp() if timestamp is None else timestamp
     tx.signing.sign_outgoing = True
-    rx = d.MAVLink(None)
+    rx = verifying_mavlink(d)(None)       # a forged frame cannot move its streams
     rx.robust_parsing = True
     rx.signing.secret_key = key
     rx.signing.allow_unsigned_callback = lambda _mav, _msgid: False

@@ -10,6 +10,7 @@ event loop. A serial port that goes away (a USB adapter unplugged) closes the li
 from __future__ import annotations
 
 import errno
+import functools
 import os
 import time
 from collections import deque
@@ -26,6 +27,32 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_MISSIONPLANNER = 190
 MAV_CMD_REQUEST_MESSAGE = 512
 QUALITY_WINDOW_S = 10.0   # LinkStats.quality: delivery ratio over this much of the past
+
+
+@functools.cache
+def verifying_mavlink(dialect) -> type:
+    """The dialect's MAVLink class, with a signature verified before any signing stream state
+    changes (DESIGN.md contract 6). pymavlink 2.4.50's `check_signature` stores a stream's
+    timestamp before it compares the signature, so one frame signed with a wrong key and a
+    far-future timestamp, naming a real sender's (link id, system, component), makes every
+    genuine frame of that sender an "old timestamp" afterwards (docs/dialect.md, "Signing").
+    Here pymavlink's own check runs first on an empty stream table and a zero clock, where only
+    the signature can fail; the stateful check (rising timestamps) runs only on a genuine one."""
+    base = dialect.MAVLink
+
+    class VerifyingMAVLink(base):
+        def check_signature(self, msgbuf, srcSystem, srcComponent) -> bool:  # noqa: N803
+            sig = self.signing
+            streams, clock = sig.stream_timestamps, sig.timestamp
+            sig.stream_timestamps, sig.timestamp = {}, 0
+            try:
+                genuine = base.check_signature(self, msgbuf, srcSystem, srcComponent)
+            finally:
+                sig.stream_timestamps, sig.timestamp = streams, clock
+            return genuine and base.check_signature(self, msgbuf, srcSystem, srcComponent)
+
+    VerifyingMAVLink.__name__ = VerifyingMAVLink.__qualname__ = f"Verifying{base.__name__}"
+    return VerifyingMAVLink
 
 
 def _serial_parts(url: str) -> tuple[str, str] | None:
@@ -149,8 +176,8 @@ class Link:
         self.last_error: str | None = None   # why the link is down (shown to the operator)
 
     def _new_mav(self):
-        mav = self.dialect.MAVLink(None, srcSystem=self.gcs_sysid,
-                                   srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        mav = verifying_mavlink(self.dialect)(None, srcSystem=self.gcs_sysid,
+                                              srcComponent=MAV_COMP_ID_MISSIONPLANNER)
         mav.robust_parsing = True
         if self.key is not None:
             mav.signing.secret_key = self.key
