@@ -5,6 +5,7 @@
   blimp-gs demo                   blimp-sitl run + the ground station with the operator UI
   blimp-gs keys new FILE          a fresh 32-byte swarm key (mode 0600; groundstation/keys.py)
   blimp-gs keys install FILE --port URL   SETUP_SIGNING over a trusted (wired) link, verified
+  blimp-gs keys clear --port URL          drop a blimp's key over its wired link, verified
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="L0: the real size behind l_f (band: envelope diameter)")
     cal.add_argument("--frames", type=int, default=30, help="frames to use")
     cal.add_argument("--timeout", type=float, default=20.0, metavar="S")
-    keys = sub.add_parser("keys", help="swarm signing key: create, install on a blimp")
+    keys = sub.add_parser("keys", help="swarm signing key: create, install on a blimp, clear")
     ksub = keys.add_subparsers(dest="keys_command", required=True)
     knew = ksub.add_parser("new", help="write a fresh 32-byte key to FILE (mode 0600)")
     knew.add_argument("file", metavar="FILE")
@@ -72,6 +73,12 @@ def _parser() -> argparse.ArgumentParser:
     kins.add_argument("--sysid", type=int, default=None,
                       help="the blimp's system id (default: from its heartbeat)")
     kins.add_argument("--timeout", type=float, default=5.0, metavar="S")
+    kclr = ksub.add_parser("clear", help="drop a blimp's key over its wired port: it obeys "
+                           "unsigned traffic again")
+    kclr.add_argument("--port", required=True, metavar="URL", help="the blimp's wired port")
+    kclr.add_argument("--sysid", type=int, default=None,
+                      help="the blimp's system id (default: from its heartbeat)")
+    kclr.add_argument("--timeout", type=float, default=5.0, metavar="S")
     return p
 
 
@@ -89,14 +96,17 @@ def _keys(args) -> int:
     from groundstation.link import open_transport
 
     try:
-        key = keys.read_key_file(args.file)
+        key = keys.read_key_file(args.file) if args.keys_command == "install" else None
         transport = open_transport(args.port)
     except (OSError, ValueError) as exc:
-        print(f"blimp-gs keys install: {exc}", file=sys.stderr)
+        print(f"blimp-gs keys {args.keys_command}: {exc}", file=sys.stderr)
         return 2
+    tries = max(1, int(args.timeout / 0.1))
     try:
-        ok, text = keys.install_key(transport, key, args.sysid,
-                                    tries=max(1, int(args.timeout / 0.1)))
+        if key is None:
+            ok, text = keys.clear_key(transport, args.sysid, tries=tries)
+        else:
+            ok, text = keys.install_key(transport, key, args.sysid, tries=tries)
     finally:
         transport.close()
     print(text, file=sys.stdout if ok else sys.stderr)

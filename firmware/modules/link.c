@@ -383,9 +383,16 @@ static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, boo
     mavlink_setup_signing_t s;
     mavlink_msg_setup_signing_decode(msg, &s);
     if (!for_us(s.target_system, false)) return;
-    if (L.keyed && !hal_serial_is_trusted(port) && !authenticated) {
+    bool wired = hal_serial_is_trusted(port);
+    if (L.keyed && !wired && !authenticated) {
         L.stats.signing_refused++;
         refusal_text(port, "SETUP_SIGNING refused: sign with the current key");
+        return;
+    }
+    /* Unkeyed, the radio is open to anyone in range: the first to key the blimp would own it. */
+    if (!L.keyed && !wired && param_get_i(PARAM_SIG_RADIO_SETUP) == 0) {
+        L.stats.signing_refused++;
+        refusal_text(port, "SETUP_SIGNING refused: key it over the wire");
         return;
     }
     if (s.initial_timestamp >= LINK_TS_LIMIT) { /* would wrap the 48-bit signature timestamp */
@@ -397,7 +404,15 @@ static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, boo
     for (int k = 0; k < 32; k++) clear = clear && s.secret_key[k] == 0u;
     memset(&L.streams, 0, sizeof L.streams);
     memcpy(L.signing.secret_key, s.secret_key, sizeof s.secret_key);
-    if (s.initial_timestamp > L.signing.timestamp) L.signing.timestamp = s.initial_timestamp; /* never back */
+    if (wired) {
+        /* The trusted port sets the clock, backwards too (undoing a far-future one), and with
+         * it the replay floor: what was signed before this key was set is not obeyed. */
+        L.signing.timestamp = s.initial_timestamp;
+        L.ts_base = s.initial_timestamp - L.now_us / LINK_TS_PER_US;
+        L.ts_floor = s.initial_timestamp;
+    } else if (s.initial_timestamp > L.signing.timestamp) {
+        L.signing.timestamp = s.initial_timestamp; /* over the radio: never back */
+    }
     signing_clock_sync();
     L.keyed = !clear;
     L.locked = false;

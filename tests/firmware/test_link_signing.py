@@ -1,8 +1,10 @@
 """MAVLink 2 signing on the firmware's link (DESIGN.md contract 6; issues 3, 10): a keyed blimp
 obeys only frames signed with its key and rising timestamps, stays visible (signed heartbeats out;
-unsigned ones in, which do not feed the link-loss timer), takes SETUP_SIGNING only with no key, on
-the wired port, or signed with the current key. Key and timestamp survive reboots; a corrupt key
-store locks the radio. pymavlink is the ground station and the attacker."""
+unsigned ones in, which do not feed the link-loss timer), takes SETUP_SIGNING on the wired port
+(which also sets the signing clock, backwards too), or over the radio signed with the current key,
+or unsigned over the radio only while it has no key and SIG_RADIO_SETUP allows it. Key and
+timestamp survive reboots; a corrupt key store locks the radio. pymavlink is the ground station
+and the attacker."""
 
 from __future__ import annotations
 
@@ -28,11 +30,11 @@ def signed(blimp, mav, build):
 
 @pytest.fixture
 def blimp(fwlib, dialect):
-    """A blimp keyed with KEY over the radio (no key yet, so an unsigned SETUP_SIGNING is taken)."""
+    """A blimp keyed with KEY over its wired port, as `blimp-gs keys install` does."""
     b = lb.Blimp(lb.bind(fwlib), dialect).boot()
     b.step(0.1)
     plain = lb.gcs(dialect)
-    b.send(lb.setup_signing(plain, lb.KEY, lb.TS_2026))
+    b.send(lb.setup_signing(plain, lb.KEY, lb.TS_2026), port=lb.WIRED)
     assert b.lib.link_signing_active()
     b.rx_key = lb.KEY
     b.step(0.1)
@@ -205,6 +207,78 @@ def test_setup_signing_rules(blimp, dialect, case, port, signer, new_key, taken)
     blimp.send(lb.command(dialect, gs, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), steps=2)
     acks = lb.of_type(blimp.recv(), "COMMAND_ACK")
     assert [a.result for a in acks] == [dialect.MAV_RESULT_ACCEPTED]
+
+
+UNKEYED_SETUPS = [
+    # (case, SIG_RADIO_SETUP, port, taken?)
+    ("radio_by_default", 0, lb.RADIO, False),   # whoever is in radio range: not by default
+    ("radio_when_allowed", 1, lb.RADIO, True),  # a bench blimp, on purpose
+    ("wired_by_default", 0, lb.WIRED, True),    # the trusted port, always
+]
+
+
+@pytest.mark.parametrize("case,allow,port,taken", UNKEYED_SETUPS,
+                         ids=[u[0] for u in UNKEYED_SETUPS])
+def test_unkeyed_blimp_takes_a_key_over_the_radio_only_when_allowed(fwlib, dialect, case, allow,
+                                                                    port, taken):
+    b = lb.Blimp(lb.bind(fwlib), dialect).boot()
+    assert b.lib.param_get(b.param_id("SIG_RADIO_SETUP")) == 0.0   # the default
+    assert b.lib.param_set(b.param_id("SIG_RADIO_SETUP"), float(allow))
+    b.step(0.1)
+    b.recv(lb.RADIO), b.recv(lb.WIRED)
+    b.send(lb.setup_signing(lb.gcs(dialect), lb.KEY, lb.TS_2026), port=port, steps=2)
+    assert b.lib.link_signing_active() == taken
+    assert b.stats().signing_refused == (0 if taken else 1)
+    msgs = b.recv(port)
+    if not taken:
+        assert "SETUP_SIGNING refused: key it over the wire" in lb.texts(msgs)
+        # and the attacker's key commands nothing: the blimp is still open, unsigned
+        b.send(lb.command(dialect, lb.gcs(dialect, lb.KEY, timestamp=lb.TS_2026 + 10**5),
+                          dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), steps=2)
+        assert not any(m._signed for m in b.recv())
+    else:
+        assert "signing: key set, signed traffic only" in lb.texts(msgs)
+
+
+CLOCK_SETS = [
+    # (case, port of the second SETUP_SIGNING, signed with the current key, clock goes back?)
+    ("wired_sets_it_back", lb.WIRED, False, True),      # the trusted port undoes a far-future clock
+    ("radio_never_back", lb.RADIO, True, False),        # the operator over the radio: never back
+]
+
+
+@pytest.mark.parametrize("case,port,sign,back", CLOCK_SETS, ids=[c[0] for c in CLOCK_SETS])
+def test_wired_setup_signing_sets_the_clock_even_backwards(blimp, dialect, case, port, sign, back):
+    ten_years = 10 * 365 * 24 * 3600 * 100_000
+    future = lb.TS_2026 + ten_years
+    # first the clock is put 10 years ahead (an attacker's initial_timestamp, or a bad RTC)
+    blimp.send(lb.setup_signing(lb.gcs(dialect), lb.KEY, future), port=lb.WIRED, steps=2)
+    blimp.step(0.2)
+    assert min(frame_timestamps(blimp, blimp.take())) >= future
+    # the owner sets a key again, at today's time
+    now_ts = lb.TS_2026 + blimp.now_us // 10
+    sender = lb.gcs(dialect, lb.KEY, timestamp=future + 10**6) if sign else lb.gcs(dialect)
+    blimp.send(lb.setup_signing(sender, NEW_KEY, now_ts), port=port, steps=2)
+    blimp.rx_key = NEW_KEY
+    blimp.parsers = {}      # a fresh receiver: pymavlink's remembers the far-future stream
+    blimp.take(lb.WIRED)
+    blimp.step(0.3)
+    stamps = frame_timestamps(blimp, blimp.take())
+    assert stamps
+    if back:
+        assert now_ts <= min(stamps) and max(stamps) < now_ts + 10**6   # within 10 s of today
+    else:
+        assert min(stamps) > future
+    # a ground station signing with today's clock is obeyed only when the clock went back
+    gs = lb.gcs(dialect, NEW_KEY, timestamp=lb.TS_2026 + blimp.now_us // 10 + 10)
+    blimp.send(lb.command(dialect, gs, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), steps=2)
+    acks = lb.of_type(blimp.recv(), "COMMAND_ACK")
+    assert [a.result for a in acks] == ([dialect.MAV_RESULT_ACCEPTED] if back else [])
+    # and the new clock is what the key store keeps: after a power cut it is still today
+    blimp.boot(erase=False)
+    blimp.step(0.1)
+    after = frame_timestamps(blimp, blimp.take())
+    assert after and (max(after) < now_ts + 10**7 if back else min(after) > future)
 
 
 def test_setup_signing_for_another_blimp_is_ignored(blimp, dialect):

@@ -38,7 +38,7 @@ class Sitl:
     """`python -m sitl run` as a subprocess; its endpoints are known once it printed them."""
 
     def __init__(self, folder: Path, blimps: int = BLIMPS, duration_s: float = 60.0,
-                 speedup: str = "1", truth: bool = True):
+                 speedup: str = "1", truth: bool = True, extra: tuple[str, ...] = ()):
         self.mav_base = free_port_base(blimps)
         self.video_base = free_port_base(blimps)
         self.blimps = blimps
@@ -48,6 +48,7 @@ class Sitl:
                "--video-port-base", str(self.video_base)]
         if truth:
             cmd += ["--log", str(folder / "truth.csv")]
+        cmd += list(extra)
         self.stdout_path = folder / "sitl.out"
         self._out = open(self.stdout_path, "w")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=self._out, stderr=subprocess.STDOUT,
