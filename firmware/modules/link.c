@@ -378,6 +378,28 @@ static bool for_us(uint8_t target_system, bool broadcast_ok)
     return target_system == L.sysid || (broadcast_ok && target_system == 0u);
 }
 
+/* Link activity (the link-lost failsafe's timer) is traffic for this blimp only: addressed to it
+ * (its own system id as the target; a swarm message that lists it), and, on a keyed link, signed
+ * with the link id the ground station uses for it, its system id (groundstation/link.py). So a
+ * relay of another blimp's link, a GCS heartbeat or BLIMP_SWARM_ROLE signed for blimp 2 heard by
+ * blimp 1, keeps nothing alive here. Such frames are still obeyed where they apply. */
+static void link_activity(const mavlink_message_t *msg, bool addressed)
+{
+    if (!addressed) return;
+    if (L.keyed && msg->signature[0] != L.sysid) return; /* signature[0]: the frame's link id */
+    commander_link_activity(L.now_us);
+}
+
+static bool role_lists_us(const mavlink_message_t *msg)
+{
+    mavlink_blimp_swarm_role_t r;
+    mavlink_msg_blimp_swarm_role_decode(msg, &r);
+    for (uint8_t k = 0; k < r.count && k < 16u; k++) {
+        if (r.sysid[k] == L.sysid) return true;
+    }
+    return false;
+}
+
 static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, bool authenticated)
 {
     mavlink_setup_signing_t s;
@@ -439,7 +461,7 @@ static void handle_setpoint(const mavlink_message_t *msg)
     };
     L.stats.setpoints++;
     (void)commander_setpoint(&sp, L.now_us);
-    commander_link_activity(L.now_us);
+    link_activity(msg, true);
 }
 
 static uint8_t command_result(const mavlink_command_long_t *c, bool *then_version, int *then_telemetry)
@@ -489,7 +511,7 @@ static void handle_command(uint8_t port, const mavlink_message_t *msg)
     int then_telemetry = -1;
     uint8_t result = command_result(&c, &then_version, &then_telemetry);
     L.stats.commands++;
-    commander_link_activity(L.now_us);
+    link_activity(msg, c.target_system == L.sysid);
     send_ack(port, msg, c.command, result);
     if (then_version) send_autopilot_version(port);
     if (then_telemetry >= 0) {
@@ -527,11 +549,13 @@ static bool take_reply(uint8_t port)
 
 static void handle_param(uint8_t port, const mavlink_message_t *msg)
 {
+    uint8_t target = 0;
     switch (msg->msgid) {
     case MAVLINK_MSG_ID_PARAM_REQUEST_LIST: {
         mavlink_param_request_list_t r;
         mavlink_msg_param_request_list_decode(msg, &r);
         if (!for_us(r.target_system, true)) return;
+        target = r.target_system;
         L.list[port] = (param_list_t){.active = true, .next = 0, .due_us = L.now_us};
         break;
     }
@@ -539,6 +563,7 @@ static void handle_param(uint8_t port, const mavlink_message_t *msg)
         mavlink_param_request_read_t r;
         mavlink_msg_param_request_read_decode(msg, &r);
         if (!for_us(r.target_system, true)) return;
+        target = r.target_system;
         int id = r.param_index >= 0 ? (r.param_index < PARAM_COUNT ? r.param_index : -1) : param_find(r.param_id);
         if (id >= 0 && take_reply(port)) send_param_value(port, (param_id_t)id);
         break;
@@ -547,6 +572,7 @@ static void handle_param(uint8_t port, const mavlink_message_t *msg)
         mavlink_param_set_t s;
         mavlink_msg_param_set_decode(msg, &s);
         if (!for_us(s.target_system, true)) return;
+        target = s.target_system;
         char name[17];
         memcpy(name, s.param_id, 16);
         name[16] = '\0';
@@ -575,14 +601,14 @@ static void handle_param(uint8_t port, const mavlink_message_t *msg)
         break;
     }
     }
-    commander_link_activity(L.now_us);
+    link_activity(msg, target == L.sysid);
 }
 
 static void handle(uint8_t port, const mavlink_message_t *msg, bool authenticated)
 {
     if (msg->sysid == L.sysid) return; /* our own frames echoed, or a blimp with our id */
     if (msg->msgid == MAVLINK_MSG_ID_HEARTBEAT) {
-        if (authenticated && mavlink_msg_heartbeat_get_type(msg) == MAV_TYPE_GCS) commander_link_activity(L.now_us);
+        if (authenticated && mavlink_msg_heartbeat_get_type(msg) == MAV_TYPE_GCS) link_activity(msg, true);
         return;
     }
     if (msg->msgid == MAVLINK_MSG_ID_SETUP_SIGNING) {
@@ -601,7 +627,7 @@ static void handle(uint8_t port, const mavlink_message_t *msg, bool authenticate
     case MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
     case MAVLINK_MSG_ID_PARAM_REQUEST_READ:
     case MAVLINK_MSG_ID_PARAM_SET: handle_param(port, msg); break;
-    case MAVLINK_MSG_ID_BLIMP_SWARM_ROLE: commander_link_activity(L.now_us); break;
+    case MAVLINK_MSG_ID_BLIMP_SWARM_ROLE: link_activity(msg, role_lists_us(msg)); break;
     default: (void)hil_handle_message(port, msg, L.now_us); break; /* HIL inputs, else not ours */
     }
 }

@@ -94,9 +94,10 @@ def gcs(
     key: bytes | None = None,
     timestamp: int = TS_2026,
     sysid: int = GCS_SYSID,
-    link_id: int = 0,
+    link_id: int = 1,
 ):
-    """A pymavlink sender; signs every frame when given a key."""
+    """A pymavlink sender; signs every frame when given a key, with the link id the ground
+    station uses for blimp 1 (its system id, as groundstation/link.py signs)."""
     mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=GCS_COMPID)
     if key is not None:
         mav.signing.secret_key = key

@@ -209,6 +209,50 @@ def test_setup_signing_rules(blimp, dialect, case, port, signer, new_key, taken)
     assert [a.result for a in acks] == [dialect.MAV_RESULT_ACCEPTED]
 
 
+def swarm_role(mav, members) -> bytes:
+    n = len(members)
+    pad = [0] * (16 - n)
+    return mav.blimp_swarm_role_encode(1000, 1, members[0], n, list(members) + pad,
+                                       [1] + [2] * (n - 1) + pad, [0] + [members[0]] * (n - 1)
+                                       + pad, 0).pack(mav)
+
+
+ACTIVITY = [
+    # (case, link id it is signed with, what the ground station sends every 0.5 s, keeps link?)
+    ("heartbeat_on_our_link", 1, "heartbeat", True),
+    ("heartbeat_of_blimp_2s_link", 2, "heartbeat", False),     # relayed from another link
+    ("role_on_our_link", 1, "role_1_2", True),
+    ("role_of_blimp_2s_link", 2, "role_1_2", False),           # lists us, but blimp 2's link
+    ("role_without_us", 1, "role_2_3", False),                 # not about us
+    ("broadcast_command", 1, "request_broadcast", False),      # obeyed, but not our target
+    ("command_to_us", 1, "request_ours", True),
+]
+
+
+@pytest.mark.parametrize("case,link_id,what,keeps", ACTIVITY, ids=[a[0] for a in ACTIVITY])
+def test_link_activity_is_traffic_for_this_blimp(blimp, gs, dialect, case, link_id, what, keeps):
+    blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)), steps=2)
+    timeout = blimp.lib.param_get(blimp.param_id("FS_LINK_TIMEOUT"))
+    other = lb.gcs(dialect, lb.KEY, link_id=link_id)
+    frames = {
+        "heartbeat": lambda m: lb.heartbeat(dialect, m),
+        "role_1_2": lambda m: swarm_role(m, [1, 2]),
+        "role_2_3": lambda m: swarm_role(m, [2, 3]),
+        "request_broadcast": lambda m: lb.command(dialect, m, dialect.MAV_CMD_REQUEST_MESSAGE,
+                                                  float(dialect.MAVLINK_MSG_ID_HEARTBEAT),
+                                                  target=0),
+        "request_ours": lambda m: lb.command(dialect, m, dialect.MAV_CMD_REQUEST_MESSAGE,
+                                             float(dialect.MAVLINK_MSG_ID_HEARTBEAT)),
+    }
+    packets = blimp.stats().rx_packets
+    for _ in range(round((timeout + 1.0) / 0.5)):
+        blimp.send(signed(blimp, other, frames[what]), steps=50)
+    assert blimp.stats().rx_packets >= packets + round((timeout + 1.0) / 0.5)
+    assert blimp.stats().rx_bad_signature == blimp.stats().rx_replay == 0   # all genuine
+    lost = bool(state(blimp).failsafe & dialect.BLIMP_FAILSAFE_LINK_LOST)
+    assert lost == (not keeps)
+
+
 UNKEYED_SETUPS = [
     # (case, SIG_RADIO_SETUP, port, taken?)
     ("radio_by_default", 0, lb.RADIO, False),   # whoever is in radio range: not by default
