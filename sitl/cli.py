@@ -1,7 +1,9 @@
 """`blimp-sitl run --blimps N [--seed S] [--scenario NAME] [--speedup X|max]`: a simulated swarm
 reached exactly like real Wi-Fi blimps (DESIGN.md contract 4): blimp k (MAVLink system id k)
-listens for a ground station on UDP 127.0.0.1:14560+k (any MAVLink client: send first, it answers
-to the sender) and serves its camera as MJPEG at http://127.0.0.1:8600+k/stream.mjpg. With
+listens for a ground station on UDP 127.0.0.1:14560+k (any MAVLink client: send a valid frame
+first; it answers every address that sent one in the last 10 s, as a radio reaches everyone in
+range, and never one that sent only junk) and serves its camera as MJPEG at
+http://127.0.0.1:8600+k/stream.mjpg. With
 --wired-pty DIR, each blimp's wired serial port (the trusted port 1, `World.wired(k)`) is also a
 pseudo-terminal reached at DIR/blimpk, as a USB-serial cable would be. Prints the endpoints, runs
 until Ctrl-C (or --duration simulated seconds) and shuts down cleanly.
@@ -16,6 +18,7 @@ import signal
 import socket
 import sys
 import threading
+import time
 import tty
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -110,13 +113,63 @@ def _handler(hub: FrameHub):
     return MjpegHandler
 
 
-class Endpoints:
-    """UDP MAVLink sockets and MJPEG servers of every blimp."""
+PEER_TIMEOUT_S = 10.0  # [s, wall clock] a peer silent (no valid frame) this long is forgotten
+MAX_PEERS = 8          # peers answered per blimp; more are not taken until one is forgotten
 
-    def __init__(self, world: World, host: str, mavlink_base: int, video_base: int):
+
+def valid_frame(dialect, data: bytes) -> bool:
+    """The datagram holds at least one well-formed MAVLink frame of our dialect (pymavlink
+    parses it: magic, length, CRC with the message's CRC extra). Signatures are the firmware's
+    business; junk, truncated and corrupted frames are not valid."""
+    mav = dialect.MAVLink(None)
+    mav.robust_parsing = True
+    try:
+        msgs = mav.parse_buffer(data) or []
+    except Exception:  # noqa: BLE001 - pymavlink raises assorted errors on garbage
+        return False
+    return any(m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_")
+               for m in msgs)
+
+
+class Peers:
+    """Where one blimp's UDP endpoint answers: like a radio, to every peer that is in range and
+    speaks MAVLink. A peer is an address that sent a valid frame (`valid_frame`) within
+    PEER_TIMEOUT_S; junk makes no peer, and a new peer never displaces a current one (at most
+    MAX_PEERS). So a ground station keeps its telemetry whoever else sends (docs/sitl.md)."""
+
+    def __init__(self, timeout_s: float = PEER_TIMEOUT_S, max_peers: int = MAX_PEERS):
+        self.timeout_s = timeout_s
+        self.max_peers = max_peers
+        self.heard: dict[tuple, float] = {}      # address -> wall time of its last valid frame
+
+    def heard_from(self, addr: tuple, valid: bool, now_s: float) -> None:
+        self.expire(now_s)
+        if valid and (addr in self.heard or len(self.heard) < self.max_peers):
+            self.heard[addr] = now_s
+
+    def expire(self, now_s: float) -> None:
+        for addr in [a for a, t in self.heard.items() if now_s - t > self.timeout_s]:
+            del self.heard[addr]
+
+    def addresses(self, now_s: float) -> list[tuple]:
+        self.expire(now_s)
+        return list(self.heard)
+
+
+class Endpoints:
+    """UDP MAVLink sockets and MJPEG servers of every blimp. Every datagram goes to the
+    blimp's radio as it came (junk too: the firmware copes); what the blimp sends goes to its
+    `Peers`."""
+
+    def __init__(self, world: World, host: str, mavlink_base: int, video_base: int,
+                 clock=time.monotonic):
+        import mavlink_dialect
+
         self.world = world
+        self.dialect = mavlink_dialect.load()
+        self.clock = clock
         self.socks: list[socket.socket] = []
-        self.peers: list[tuple | None] = []
+        self.peers: list[Peers] = []
         self.hubs: list[FrameHub] = []
         self.servers: list[ThreadingHTTPServer] = []
         self.threads: list[threading.Thread] = []
@@ -126,7 +179,7 @@ class Endpoints:
                 s.bind((host, mavlink_base + k))
                 s.setblocking(False)
                 self.socks.append(s)
-                self.peers.append(None)
+                self.peers.append(Peers())
                 hub = FrameHub()
                 self.hubs.append(hub)
                 srv = ThreadingHTTPServer((host, video_base + k), _handler(hub))
@@ -149,16 +202,18 @@ class Endpoints:
                     break
                 except OSError:
                     break
-                self.peers[i] = addr
+                self.peers[i].heard_from(addr, valid_frame(self.dialect, data), self.clock())
                 self.world.link(i + 1).write(data)
 
     def pump_out(self) -> None:
         for i, s in enumerate(self.socks):
             data = self.world.link(i + 1).read()
-            if data and self.peers[i] is not None:
+            if not data:
+                continue
+            for addr in self.peers[i].addresses(self.clock()):
                 for start in range(0, len(data), 1400):
                     try:
-                        s.sendto(data[start:start + 1400], self.peers[i])
+                        s.sendto(data[start:start + 1400], addr)
                     except OSError:
                         break
         w = self.world

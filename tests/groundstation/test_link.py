@@ -15,7 +15,7 @@ KEY = bytes(range(32))
 
 
 class FakeBlimp:
-    """A UDP endpoint like `blimp-sitl run`'s: listens, answers whoever wrote last."""
+    """A UDP endpoint that listens and answers whoever wrote last (a simple blimp)."""
 
     def __init__(self, dialect, sysid=2, key=None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
