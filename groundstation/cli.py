@@ -2,7 +2,7 @@
   blimp-gs fly --swarm FILE       fly the swarm a TOML file describes (groundstation/config.py)
   blimp-gs fly --sitl N           fly a local `blimp-sitl run --blimps N` (no file)
   blimp-gs calibrate ...          focal length from frames of a blimp at a known distance (eq 1)
-  blimp-gs demo                   blimp-sitl run + the ground station with the operator UI
+  blimp-gs demo                   a keyed blimp-sitl run + the ground station with the operator UI
   blimp-gs keys new FILE          a fresh 32-byte swarm key (mode 0600; groundstation/keys.py)
   blimp-gs keys install FILE --port URL   SETUP_SIGNING over a trusted (wired) link, verified
   blimp-gs keys clear --port URL          drop a blimp's key over its wired link, verified
@@ -37,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--log-dir", default="logs", metavar="DIR",
                      help="session logs go to DIR/<date-time>/ (default: logs)")
     fly.add_argument("--arm", action="store_true", help="arm every blimp at start")
+    fly.add_argument("--key", metavar="FILE", default=None,
+                     help="sign with the swarm key in FILE (blimp-gs keys new; for --sitl, or "
+                     "instead of the swarm file's signing_key_hex)")
     fly.add_argument("--mavlink-port-base", type=int, default=14560,
                      help="with --sitl: blimp k at UDP base+k (as blimp-sitl run)")
     fly.add_argument("--video-port-base", type=int, default=8600,
@@ -46,6 +49,19 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--blimps", type=int, default=3)
     demo.add_argument("--duration", type=float, default=None, metavar="S")
     demo.add_argument("--log-dir", default="logs", metavar="DIR")
+    demo.add_argument("--key", default=str(DEMO_DIR / "swarm.key"), metavar="FILE",
+                      help="the swarm key, created there once (mode 0600) when missing "
+                      "(default: %(default)s)")
+    demo.add_argument("--storage", default=str(DEMO_DIR / "storage"), metavar="DIR",
+                      help="the blimps' storage: key, signing clock, parameters "
+                      "(blimp-sitl run --storage; default: %(default)s)")
+    demo.add_argument("--wired-pty", default=str(DEMO_DIR / "wired"), metavar="DIR",
+                      help="the blimps' wired ports, where the key is installed "
+                      "(default: %(default)s)")
+    demo.add_argument("--mavlink-port-base", type=int, default=14560,
+                      help="blimp k at UDP base+k (blimp-sitl run's option)")
+    demo.add_argument("--video-port-base", type=int, default=8600,
+                      help="blimp k's camera at http://127.0.0.1:base+k/stream.mjpg")
     _ui_args(demo, default_on=True)
     cal = sub.add_parser("calibrate", help="focal length from a blimp at a known distance")
     cal.add_argument("--camera", required=True, help="camera: device index, URL or file")
@@ -128,7 +144,13 @@ def _fly(args) -> int:
         cfg = load_swarm(args.swarm) if args.swarm else sitl_config(
             args.sitl, tinted=args.livery == "tinted", mavlink_port_base=args.mavlink_port_base,
             video_port_base=args.video_port_base)
-    except (ConfigError, ValueError) as exc:
+        if args.key:
+            from dataclasses import replace
+
+            from groundstation.keys import read_key_file
+
+            cfg = replace(cfg, signing_key=read_key_file(args.key))
+    except (ConfigError, ValueError, OSError) as exc:
         print(f"blimp-gs: {exc}", file=sys.stderr)
         return 2
     return _run(cfg, args, ui=args.ui, arm=args.arm)
@@ -163,28 +185,126 @@ def _run(cfg, args, ui: bool, arm: bool) -> int:
     return 0
 
 
-def _demo(args) -> int:
-    """`make demo`: `blimp-sitl run --blimps N --livery tinted` in a child process and the
-    ground station with the UI on it (tinted: see docs/groundstation.md, "Liveries")."""
-    import subprocess
+DEMO_DIR = Path("build") / "demo"        # make demo's key, blimp storage and wired ports
 
+
+def demo_key(path: str | Path) -> tuple[bytes, bool]:
+    """The demo swarm's key: read from `path`, or created there once (mode 0600) when it does
+    not exist. Returns (key, created)."""
+    from groundstation import keys
+
+    path = Path(path)
+    if path.exists():
+        return keys.read_key_file(path), False
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return keys.new_key_file(path), True
+
+
+class DemoSim:
+    """`blimp-sitl run` as a child process, each blimp's wired port a pseudo-terminal in
+    `wired` and its storage (key, signing clock, parameters) kept in `storage`. Its output
+    goes on to ours (a thread); `wired_ports` are known once its banner is complete."""
+
+    def __init__(self, blimps: int, wired: Path, storage: Path, extra: list[str],
+                 start_timeout_s: float = 30.0, echo: bool = True):
+        import subprocess
+        import threading
+
+        self.lines: list[str] = []
+        self.ready = threading.Event()
+        self.echo = echo
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl", "run", "--blimps", str(blimps), "--wired-pty",
+             str(wired), "--storage", str(storage), *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+        if not self.ready.wait(start_timeout_s) or self.proc.poll() is not None:
+            self.stop()
+            raise RuntimeError("blimp-sitl run did not start:\n" + "".join(self.lines[-20:]))
+        self.wired_ports = [line.split("wired serial ", 1)[1].strip() for line in self.lines
+                            if "wired serial " in line]
+
+    def _pump(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            if self.echo:
+                print(line, end="", flush=True)
+            if "Ctrl-C to stop" in line:
+                self.ready.set()
+
+    def stop(self) -> None:
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.thread.join(timeout=5)
+
+
+def key_swarm(ports: list[str], key: bytes, timeout_s: float = 10.0) -> list[tuple[bool, str]]:
+    """`blimp-gs keys install` of `key` over each blimp's wired port (blimp k at ports[k-1]):
+    (ok, what happened) per blimp."""
+    from groundstation import keys
+    from groundstation.link import open_transport
+
+    out = []
+    for k, port in enumerate(ports, start=1):
+        try:
+            transport = open_transport(f"{port},115200")
+        except (OSError, ValueError) as exc:
+            out.append((False, f"blimp {k}: cannot open its wired port {port}: {exc}"))
+            continue
+        try:
+            out.append(keys.install_key(transport, key, k, tries=max(1, int(timeout_s / 0.1))))
+        finally:
+            transport.close()
+    return out
+
+
+def _demo(args) -> int:
+    """`make demo`: a keyed swarm. `blimp-sitl run --blimps N --livery tinted` in a child
+    process, with its blimps' storage kept in build/demo/storage and their wired ports as
+    pseudo-terminals; the swarm key (build/demo/swarm.key, created once, mode 0600) installed
+    over each wired port as `blimp-gs keys install` does; then the ground station, signing with
+    that key, with the UI (tinted: docs/groundstation.md, "Liveries"). Unsigned traffic, an ARM
+    from anyone on the radio included, is refused by every blimp."""
     Path(args.log_dir).mkdir(parents=True, exist_ok=True)
     truth = args.truth or str(Path(args.log_dir) / f"truth-{time.strftime('%Y%m%d-%H%M%S')}.csv")
-    sim = subprocess.Popen([sys.executable, "-m", "sitl", "run", "--blimps", str(args.blimps),
-                            "--scenario", "triangle", "--livery", "tinted", "--log", truth])
     try:
-        time.sleep(2.0)  # it binds its sockets at start; the links retry anyway
-        if sim.poll() is not None:
-            print("blimp-gs demo: blimp-sitl run exited", file=sys.stderr)
+        key, created = demo_key(args.key)
+    except (OSError, ValueError) as exc:
+        print(f"blimp-gs demo: {exc}", file=sys.stderr)
+        return 2
+    print(f"blimp-gs demo: swarm key {args.key} ({'created, mode 0600' if created else 'kept'})",
+          flush=True)
+    try:
+        sim = DemoSim(args.blimps, Path(args.wired_pty), Path(args.storage),
+                      ["--scenario", "triangle", "--livery", "tinted", "--log", truth,
+                       "--mavlink-port-base", str(args.mavlink_port_base),
+                       "--video-port-base", str(args.video_port_base)])
+    except RuntimeError as exc:
+        print(f"blimp-gs demo: {exc}", file=sys.stderr)
+        return 2
+    try:
+        results = key_swarm(sim.wired_ports, key)
+        for ok, text in results:
+            print(f"  {text}", flush=True, file=sys.stdout if ok else sys.stderr)
+        if len(results) != args.blimps or not all(ok for ok, _ in results):
+            print("blimp-gs demo: not every blimp took the swarm key; not flying",
+                  file=sys.stderr)
             return 2
         args.truth = truth
-        return _run(sitl_config(args.blimps, tinted=True), args, ui=True, arm=True)
+        cfg = sitl_config(args.blimps, tinted=True, signing_key=key,
+                          mavlink_port_base=args.mavlink_port_base,
+                          video_port_base=args.video_port_base)
+        return _run(cfg, args, ui=True, arm=True)
     finally:
-        sim.terminate()
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        sim.stop()
 
 
 def _calibrate(args) -> int:

@@ -5,8 +5,9 @@ first; it answers every address that sent one in the last 10 s, as a radio reach
 range, and never one that sent only junk) and serves its camera as MJPEG at
 http://127.0.0.1:8600+k/stream.mjpg. With
 --wired-pty DIR, each blimp's wired serial port (the trusted port 1, `World.wired(k)`) is also a
-pseudo-terminal reached at DIR/blimpk, as a USB-serial cable would be. Prints the endpoints, runs
-until Ctrl-C (or --duration simulated seconds) and shuts down cleanly.
+pseudo-terminal reached at DIR/blimpk, as a USB-serial cable would be. With --storage DIR each
+blimp's storage (parameters, signing key and clock) lives in DIR/blimpk and survives restarts.
+Prints the endpoints, runs until Ctrl-C (or --duration simulated seconds) and shuts down cleanly.
 """
 
 from __future__ import annotations
@@ -321,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--wired-pty", metavar="DIR", default=None,
                      help="also serve each blimp's wired serial port (trusted: SETUP_SIGNING, "
                      "blimp-gs keys install) as a pseudo-terminal at DIR/blimpK")
+    run.add_argument("--storage", metavar="DIR", default=None,
+                     help="keep each blimp's storage (parameters, signing key and clock) in "
+                     "DIR/blimpK across restarts, as a board's flash does (default: in memory, "
+                     "lost at exit)")
     run.add_argument("--qemu", action="store_true",
                      help="fly the flashed STM32F405 image in QEMU over HIL (docs/board.md)")
     sub.add_parser("experiment", add_help=False,
@@ -348,12 +353,17 @@ def run(args) -> int:
     params = SimParams()
     if args.aruco:
         params = replace(params, camera=replace(params.camera, aruco=True))
+    storage = Path(args.storage).resolve() if args.storage else None
     try:
         world = World(args.blimps, seed=args.seed, scenario=args.scenario, params=params,
-                      radio=args.radio, log_path=args.log, livery=args.livery)
+                      radio=args.radio, log_path=args.log, livery=args.livery,
+                      storage_root=storage)
     except FirmwareMissing as exc:
         print(f"blimp-sitl: the firmware is not available ({exc}); try `make sitl`",
               file=sys.stderr)
+        return 1
+    except (OSError, ValueError) as exc:
+        print(f"blimp-sitl: cannot use --storage {args.storage}: {exc}", file=sys.stderr)
         return 1
     try:
         ends = Endpoints(world, args.host, args.mavlink_port_base, args.video_port_base)
@@ -380,6 +390,8 @@ def run(args) -> int:
               f"camera http://{args.host}:{args.video_port_base + k}/stream.mjpg", flush=True)
         if wired is not None:
             print(f"  blimp {k}: wired serial {wired.paths[k - 1]}", flush=True)
+        if storage is not None:
+            print(f"  blimp {k}: storage {storage / f'blimp{k}'}", flush=True)
     print("  Ctrl-C to stop", flush=True)
     clock = Clock(speedup)
     end_us = math.inf if math.isinf(args.duration) else int(args.duration * 1e6)

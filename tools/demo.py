@@ -1,5 +1,7 @@
-"""`make demo`: the main job — a simulated swarm of three blimps with the operator UI at
-http://127.0.0.1:8080. Until every part exists, it runs what is built and says plainly what is not.
+"""`make demo`: the main job — a keyed simulated swarm of three blimps with the operator UI at
+http://127.0.0.1:8080 (`blimp-gs demo`: the swarm key in build/demo/swarm.key, installed over the
+blimps' wired ports; docs/sitl.md, "Keyed by default"). Until every part exists, it runs what is
+built and says plainly what is not.
 """
 
 from __future__ import annotations
