@@ -584,6 +584,15 @@ static void handle_param(uint8_t port, const mavlink_message_t *msg)
             if (take_reply(port)) send_statustext_port(port, MAV_SEVERITY_WARNING, text);
             break;
         }
+        if (id == PARAM_SIG_RADIO_SETUP && !hal_serial_is_trusted(port)) {
+            /* Unkeyed, anyone on the radio may set parameters: this one would let them key us. */
+            L.stats.param_sets_refused++;
+            if (take_reply(port)) {
+                send_statustext_port(port, MAV_SEVERITY_WARNING, "SIG_RADIO_SETUP refused: set it over the wire");
+                send_param_value(port, (param_id_t)id);
+            }
+            break;
+        }
         param_set_result_t r = param_try_set((param_id_t)id, s.param_value);
         if (r == PARAM_SET_OK) {
             L.stats.param_sets_ok++;

@@ -284,6 +284,24 @@ def test_unkeyed_blimp_takes_a_key_over_the_radio_only_when_allowed(fwlib, diale
         assert "signing: key set, signed traffic only" in lb.texts(msgs)
 
 
+@pytest.mark.parametrize("port,taken", [(lb.RADIO, False), (lb.WIRED, True)],
+                         ids=["radio", "wired"])
+def test_radio_keying_switch_is_set_over_the_wire_only(fwlib, dialect, port, taken):
+    """Unkeyed, the radio may set parameters, but not SIG_RADIO_SETUP: else whoever is in range
+    would switch radio keying on and key the blimp with the next frame."""
+    b = lb.Blimp(lb.bind(fwlib), dialect).boot()
+    b.step(0.1)
+    b.recv(lb.RADIO), b.recv(lb.WIRED)
+    plain = lb.gcs(dialect)
+    b.send(lb.param_set(plain, "SIG_RADIO_SETUP", 1.0, dialect.MAV_PARAM_TYPE_UINT8), port=port,
+           steps=2)
+    assert b.lib.param_get(b.param_id("SIG_RADIO_SETUP")) == (1.0 if taken else 0.0)
+    if not taken:
+        assert "SIG_RADIO_SETUP refused: set it over the wire" in lb.texts(b.recv(port))
+    b.send(lb.setup_signing(plain, lb.KEY, lb.TS_2026), port=lb.RADIO, steps=2)
+    assert b.lib.link_signing_active() == taken
+
+
 CLOCK_SETS = [
     # (case, port of the second SETUP_SIGNING, signed with the current key, clock goes back?)
     ("wired_sets_it_back", lb.WIRED, False, True),      # the trusted port undoes a far-future clock
