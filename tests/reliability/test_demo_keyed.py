@@ -139,11 +139,17 @@ def test_storage_keeps_the_key_and_refuses_a_replay_after_restart(tmp_path):
             recorded["arm"] = link.send(arm_message(True))
             link.send(D.MAVLink_param_set_message(1, 1, b"TEL_SYS_HZ", 3.0,
                                                   D.MAV_PARAM_TYPE_REAL32))
+        set_at = time.time()
         msgs = listen(link, 2.5, send=arm_and_set)
         assert acks(msgs) == [D.MAV_RESULT_ACCEPTED] and armed(msgs)[-1] == 1
         assert [m.param_value for m in msgs if m.get_type() == "PARAM_VALUE"] == [3.0]
         link.send(arm_message(False))
-        listen(link, 2.5)                                  # > 1 s: the parameters are saved
+        params = tmp_path / "storage" / "blimp1" / "slot0.bin"   # saved 1 s after a change
+        for _ in range(20):
+            if params.stat().st_mtime >= set_at:
+                break
+            listen(link, 0.5)
+        assert params.stat().st_mtime >= set_at, "the parameters were never saved"
         link.close()
     finally:
         sim.stop()
