@@ -1,7 +1,7 @@
 """One MAVLink 2 connection per blimp (DESIGN.md contracts 1 and 6): a small URL factory over
 pymavlink's transports (udpin:, udpout:, tcp:, serial device), our dialect's parser explicitly
 (no MAVLINK_DIALECT), signing when a key is configured, GCS heartbeat, link quality from
-sequence gaps, latency from round trips (TIMESYNC, or a COMMAND_LONG's ACK), reconnection after
+sequence gaps, latency from round trips (a COMMAND_LONG's ACK, or TIMESYNC), reconnection after
 loss. Reads and writes never block; opening a transport (TCP connect, serial open) is off the
 event loop. A serial port that goes away (a USB adapter unplugged) closes the link with a reason
 (`last_error`) and is reopened every retry_s until it is back.
@@ -10,22 +10,49 @@ event loop. A serial port that goes away (a USB adapter unplugged) closes the li
 from __future__ import annotations
 
 import errno
+import functools
 import os
 import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
+import mavlink_dialect
+
+_D = mavlink_dialect.load()   # importing mavlink_dialect set MAVLINK20, before mavutil reads it
 
 from pymavlink import mavutil  # noqa: E402
 
-import mavlink_dialect  # noqa: E402
-
-MAV_COMP_ID_AUTOPILOT1 = 1
-MAV_COMP_ID_MISSIONPLANNER = 190
-MAV_CMD_REQUEST_MESSAGE = 512
+MAV_COMP_ID_AUTOPILOT1 = _D.MAV_COMP_ID_AUTOPILOT1
+MAV_COMP_ID_MISSIONPLANNER = _D.MAV_COMP_ID_MISSIONPLANNER
+MAV_CMD_REQUEST_MESSAGE = _D.MAV_CMD_REQUEST_MESSAGE
 QUALITY_WINDOW_S = 10.0   # LinkStats.quality: delivery ratio over this much of the past
+
+
+@functools.cache
+def verifying_mavlink(dialect) -> type:
+    """The dialect's MAVLink class, with a signature verified before any signing stream state
+    changes (DESIGN.md contract 6). pymavlink 2.4.50's `check_signature` stores a stream's
+    timestamp before it compares the signature, so one frame signed with a wrong key and a
+    far-future timestamp, naming a real sender's (link id, system, component), makes every
+    genuine frame of that sender an "old timestamp" afterwards (docs/dialect.md, "Signing").
+    Here pymavlink's own check runs first on an empty stream table and a zero clock, where only
+    the signature can fail; the stateful check (rising timestamps) runs only on a genuine one."""
+    base = dialect.MAVLink
+
+    class VerifyingMAVLink(base):
+        def check_signature(self, msgbuf, srcSystem, srcComponent) -> bool:  # noqa: N803
+            sig = self.signing
+            streams, clock = sig.stream_timestamps, sig.timestamp
+            sig.stream_timestamps, sig.timestamp = {}, 0
+            try:
+                genuine = base.check_signature(self, msgbuf, srcSystem, srcComponent)
+            finally:
+                sig.stream_timestamps, sig.timestamp = streams, clock
+            return genuine and base.check_signature(self, msgbuf, srcSystem, srcComponent)
+
+    VerifyingMAVLink.__name__ = VerifyingMAVLink.__qualname__ = f"Verifying{base.__name__}"
+    return VerifyingMAVLink
 
 
 def _serial_parts(url: str) -> tuple[str, str] | None:
@@ -152,8 +179,8 @@ class Link:
         self.last_error: str | None = None   # why the link is down (shown to the operator)
 
     def _new_mav(self):
-        mav = self.dialect.MAVLink(None, srcSystem=self.gcs_sysid,
-                                   srcComponent=MAV_COMP_ID_MISSIONPLANNER)
+        mav = verifying_mavlink(self.dialect)(None, srcSystem=self.gcs_sysid,
+                                              srcComponent=MAV_COMP_ID_MISSIONPLANNER)
         mav.robust_parsing = True
         if self.key is not None:
             mav.signing.secret_key = self.key
