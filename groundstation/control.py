@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
+import mavlink_dialect
 from groundstation.config import Formation, Gains, PidGains
 from groundstation.estimate import TrackEstimate
 
@@ -52,11 +52,8 @@ def _clamp(value: float, lo: float, hi: float) -> float:
     return lo if value < lo else hi if value > hi else value
 
 
-class SetpointMode(IntEnum):
-    """BLIMP_SETPOINT_MODE of the dialect."""
-    HOLD = 0
-    OPERATOR = 1
-    FOLLOWER = 2
+# BLIMP_SETPOINT_MODE of the dialect (HOLD, OPERATOR, FOLLOWER)
+SetpointMode = mavlink_dialect.int_enum("BLIMP_SETPOINT_MODE", "SetpointMode", __name__)
 
 
 @dataclass(frozen=True)
