@@ -348,8 +348,8 @@ def test_lossy_slow_radio_trips_no_failsafe_and_the_ground_station_shows_it(base
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "300 ms in the follower loops (camera -> ground station -> radio -> firmware) costs them "
-    "their phase margin: seed 1, 40 s: distance error RMS 0.32 / 0.41 m (0.08 / 0.07 m "
-    "without), blimp 2's track lost 0.6 s after settling (blimp 3's none), no contact; 30 % "
+    "their phase margin: seed 1, 40 s: distance error RMS 0.43 / 0.60 m (0.09 / 0.08 m "
+    "without), blimp 2's track lost 0.95 s after settling (blimp 3's none), no contact; 30 % "
     "loss alone holds (test_radio_loss_alone_keeps_the_formation)"))
 def test_lossy_slow_radio_keeps_the_formation(baseline, lossy):
     """The formation as the no-fault flight keeps it: every follower keeps a valid track after
@@ -366,8 +366,8 @@ def test_lossy_slow_radio_keeps_the_formation(baseline, lossy):
 def test_radio_loss_alone_keeps_the_formation(baseline):
     """30 % frame loss without the added latency (wifi's 4 ms): the firmware flies the last
     setpoint it got, 50 ms old on average, so the formation holds: valid tracks throughout,
-    distance error RMS under 0.25 m, no contact. Measured (seed 1): RMS 0.12 / 0.10 m. (300 ms
-    latency alone: 0.60 / 0.33 m, tracks lost 0.10 s / 0.05 s: the latency does the damage.)"""
+    distance error RMS under 0.25 m, no contact. Measured (seed 1): RMS 0.14 / 0.12 m. (300 ms
+    latency alone: 0.35 / 0.41 m, blimp 2's track lost 1.25 s: the latency does the damage.)"""
     f = fly(radio=dataclasses.replace(RADIO_PRESETS["wifi"], name="wifi-loss", loss=0.30))
     assert f.failsafe_bits == {} and f.rejected == {1: 0, 2: 0, 3: 0}
     for k in (2, 3):
@@ -389,7 +389,7 @@ def test_link_quality_reads_the_delivery_ratio(lossy):
 def test_no_fault_flight_keeps_the_formation(baseline):
     """The reference every faulted flight is compared with: both followers keep a valid track
     throughout, distance error RMS under 0.25 m, no alert, no failsafe, no contact. Measured
-    (seed 1): RMS 0.08 / 0.07 m."""
+    (seed 1): RMS 0.09 / 0.08 m."""
     for k in (2, 3):
         assert invalid_s(baseline, k) == 0.0
         assert distance_rms(baseline, k, SETTLE_S) < FORMATION_RMS_M
