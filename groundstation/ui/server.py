@@ -122,66 +122,69 @@ class UiServer:
     # -- commands: all through the operator input, like a keyboard --------------------------
 
     def handle_command(self, client: Client, cmd: dict) -> dict | None:
-        """One command from the page; returns a reply for the page, or None."""
+        """One command from the page, dispatched through COMMANDS (the operator's go through
+        the operator input); returns a reply for the page, or None."""
         kind = cmd.get("type")
-        gs, now = self.gs, self.gs.now()
-        op = gs.operator
         if kind == "frame_ack":
             waiting = client.inflight.get(int(cmd.get("sysid", 0)))
             if waiting:
                 waiting.pop(0)
             return None
         if kind == "ping":
-            return {"type": "pong", "id": cmd.get("id"), "t_s": round(now, 3)}
+            return {"type": "pong", "id": cmd.get("id"), "t_s": round(self.gs.now(), 3)}
         if not client.controls:
             return {"type": "refused", "what": kind, "text": "commands need the token"}
-        order = gs.cfg.order
+        handler = COMMANDS.get(kind) if isinstance(kind, str) else None
+        if handler is None:
+            return {"type": "refused", "what": kind, "text": "unknown command"}
+        handler(self, client, cmd, self.gs.now())
+        return None
 
-        def sysid_of() -> int:
-            s = int(cmd.get("sysid", 0))
-            if s not in order:
-                raise ValueError(f"no blimp {s} in the swarm")
-            return s
+    def _sysid_of(self, cmd: dict) -> int:
+        s = int(cmd.get("sysid", 0))
+        if s not in self.gs.cfg.order:
+            raise ValueError(f"no blimp {s} in the swarm")
+        return s
 
-        if kind == "sticks":
-            vals = []
-            for key in ("forward", "vertical", "yaw"):
-                v = float(cmd.get(key, 0.0))
-                vals.append(max(-1.0, min(1.0, v)) if math.isfinite(v) else 0.0)
-            op.set_sticks(now, *vals)
-            client.sticks = any(vals)
-            return None
-        if kind == "leader":
-            op.request_leader(int(cmd.get("sysid", 0)))  # an unknown blimp: the swarm refuses
-            return None
-        if kind == "cancel":
-            op.cancel_switch()
-            return None
-        if kind == "accept":
-            op.accept_proposal()
-            return None
-        if kind == "ignore":
-            op.ignore_proposal()
-            self.log.add(now, "assistant", "operator ignored the proposal")
-            return None
-        if kind in ("arm", "disarm"):
-            s = sysid_of()
-            self._arm_asked[s] = kind
-            op.arm(s, kind == "arm")
-            return None
-        if kind in ("arm_all", "disarm_all"):
-            for s in order:
-                self._arm_asked[s] = kind[:-4]
-            op.arm(0, kind == "arm_all")
-            self.log.add(now, "operator", f"operator: {kind.replace('_', ' ')}")
-            return None
-        if kind == "estop":
-            for s in order:
-                self._arm_asked[s] = "disarm"
-            op.emergency_stop()
-            self.log.add(now, "estop", "EMERGENCY STOP: disarming every blimp")
-            return None
-        return {"type": "refused", "what": kind, "text": "unknown command"}
+    def _cmd_sticks(self, client: Client, cmd: dict, now: float) -> None:
+        vals = []
+        for key in ("forward", "vertical", "yaw"):
+            v = float(cmd.get(key, 0.0))
+            vals.append(max(-1.0, min(1.0, v)) if math.isfinite(v) else 0.0)
+        self.gs.operator.set_sticks(now, *vals)
+        client.sticks = any(vals)
+
+    def _cmd_leader(self, client: Client, cmd: dict, now: float) -> None:
+        # an unknown blimp is refused by the swarm (an alert)
+        self.gs.operator.request_leader(int(cmd.get("sysid", 0)))
+
+    def _cmd_cancel(self, client: Client, cmd: dict, now: float) -> None:
+        self.gs.operator.cancel_switch()
+
+    def _cmd_accept(self, client: Client, cmd: dict, now: float) -> None:
+        self.gs.operator.accept_proposal()
+
+    def _cmd_ignore(self, client: Client, cmd: dict, now: float) -> None:
+        self.gs.operator.ignore_proposal()
+        self.log.add(now, "assistant", "operator ignored the proposal")
+
+    def _cmd_arm_one(self, client: Client, cmd: dict, now: float) -> None:
+        s, kind = self._sysid_of(cmd), cmd["type"]
+        self._arm_asked[s] = kind
+        self.gs.operator.arm(s, kind == "arm")
+
+    def _cmd_arm_every(self, client: Client, cmd: dict, now: float) -> None:
+        kind = cmd["type"]
+        for s in self.gs.cfg.order:
+            self._arm_asked[s] = kind[:-4]
+        self.gs.operator.arm(0, kind == "arm_all")
+        self.log.add(now, "operator", f"operator: {kind.replace('_', ' ')}")
+
+    def _cmd_estop(self, client: Client, cmd: dict, now: float) -> None:
+        for s in self.gs.cfg.order:
+            self._arm_asked[s] = "disarm"
+        self.gs.operator.emergency_stop()
+        self.log.add(now, "estop", "EMERGENCY STOP: disarming every blimp")
 
     def _zero_sticks(self) -> None:
         self.gs.operator.set_sticks(self.gs.now(), 0.0, 0.0, 0.0)
@@ -408,6 +411,16 @@ class UiServer:
         if self._runner is not None:
             await self._runner.cleanup()
 
+
+
+# the page's commands (JSON "type") -> UiServer handler; each goes to the operator input
+COMMANDS = {
+    "sticks": UiServer._cmd_sticks, "leader": UiServer._cmd_leader,
+    "cancel": UiServer._cmd_cancel, "accept": UiServer._cmd_accept,
+    "ignore": UiServer._cmd_ignore, "arm": UiServer._cmd_arm_one,
+    "disarm": UiServer._cmd_arm_one, "arm_all": UiServer._cmd_arm_every,
+    "disarm_all": UiServer._cmd_arm_every, "estop": UiServer._cmd_estop,
+}
 
 async def run_with_ui(gs: Any, options: UiOptions | None = None,
                       duration_s: float | None = None, announce=print):
