@@ -290,8 +290,9 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         samples = session.samples
         yaws = np.array(yaws)
         cam_x = float(world.params.camera.position_m[0])
-        # blimp-blimp contacts: the room reports each one once per blimp of the pair
+        # blimp-blimp contact starts: the room reports each once per blimp of the pair
         collisions = sum(1 for e in world.collisions if str(e.other).startswith("blimp")) // 2
+        contact_s = world.room.contact_s(world.time_us)
         swarm_log = session.pipeline.swarm.log_lines()
     order = cfg.order
     traj = trajectory_from_samples(samples, order)
@@ -313,8 +314,21 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     b = np.abs(cols["bearing_rad"][fol])
     md["peak_bearing_deg"] = float(np.degrees(np.nanmax(b))) if b.size else math.nan
     md["p95_bearing_deg"] = float(np.degrees(np.nanpercentile(b, 95))) if b.size else math.nan
+    # contacts (docs/experiment.md "Contacts"): time two hulls touched, and the closest approach
+    md["contact_s"] = contact_s
+    md["min_centre_distance_m"] = min_centre_distance_m(heights, traj.pos_m)
     return TrialResult(spec, md, c, order, cols, swarm_log, collisions,
                        time.perf_counter() - wall0)
+
+
+def min_centre_distance_m(heights_m: np.ndarray, pos_ne_m: np.ndarray) -> float:
+    """The closest any two blimps' centres came over the samples (3-D, true positions) [m]."""
+    p = np.concatenate([pos_ne_m, heights_m[:, :, None]], axis=2)      # (T, N, 3)
+    if p.shape[1] < 2:
+        return math.nan
+    d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)
+    i, j = np.triu_indices(p.shape[1], 1)
+    return float(d[:, i, j].min())
 
 
 def synthetic_trial(spec: TrialSpec) -> TrialResult:
@@ -457,6 +471,16 @@ def condition_summary(results: list) -> dict:
             m, a, b = metrics.mean_interval(r[key] for r in rs)
             row[key] = {"mean": m, "ci95": [a, b]}
         row["collisions"] = sum(r["collisions"] for r in rs)
+        starts = [r["collisions"] for r in rs]          # contact starts per trial
+        row["contact_starts"] = {"median": float(np.median(starts)),
+                                 "p95": float(np.percentile(starts, 95)),
+                                 "trials_with_contact": sum(1 for c in starts if c)}
+        # campaigns recorded before these metrics existed have no contact time or distance
+        for key in ("contact_s", "min_centre_distance_m"):
+            vals = [r[key] for r in rs if key in r]
+            if vals:
+                m, a, b = metrics.mean_interval(vals)
+                row[key] = {"mean": m, "ci95": [a, b]}
         out["switch" if sw else "noswitch"] = row
     return out
 
@@ -501,25 +525,29 @@ def merge(dirs: list, out: Path | None = None) -> dict:
 def table(results: list[TrialResult], max_rows: int = 30) -> str:
     """Table I's shape (one row per trial; the first max_rows), then the per-condition rates."""
     lines = [f"{'Test case':<22}{'Completed':>10}{'Average Area':>14}{'Area RMSE':>11}"
-             f"{'Blind s':>9}  why not"]
+             f"{'Blind s':>9}{'Contacts':>10}  why not"]
     for k, r in enumerate(results[:max_rows]):
         m = r.metrics
         lines.append(f"{'Case ' + str(k + 1) + ' ' + r.spec.name:<22}"
                      f"{'Yes' if m['completed'] else 'No':>10}{m['average_area_m2']:>14.2f}"
-                     f"{m['area_rmse_m2']:>11.2f}{m['blind_s']:>9.1f}  {m['why_not']}")
+                     f"{m['area_rmse_m2']:>11.2f}{m['blind_s']:>9.1f}{r.collisions:>10}"
+                     f"  {m['why_not']}")
     if len(results) > max_rows:
         lines.append(f"... {len(results) - max_rows} more trials in trials.csv")
     lines.append("")
     summ = condition_summary(results)
     lines.append(f"{'condition':<10}{'completed':>11}{'rate [95% CI]':>24}"
-                 f"{'area RMSE m^2 [95% CI]':>28}{'avg area':>10}{'blind s':>9}")
+                 f"{'area RMSE m^2 [95% CI]':>28}{'avg area':>10}{'blind s':>9}"
+                 f"{'contacts (median, p95)':>24}")
     for name, row in summ.items():
         lo, hi = row["rate_ci95"]
         ar = row["area_rmse_m2"]
         lines.append(f"{name:<10}{row['completed']:>5}/{row['trials']:<5}"
                      f"{row['rate'] * 100:>9.0f}% [{lo * 100:3.0f}, {hi * 100:3.0f}]%"
                      f"{ar['mean']:>12.2f} [{ar['ci95'][0]:5.2f}, {ar['ci95'][1]:5.2f}]"
-                     f"{row['average_area_m2']['mean']:>10.2f}{row['blind_s']['mean']:>9.1f}")
+                     f"{row['average_area_m2']['mean']:>10.2f}{row['blind_s']['mean']:>9.1f}"
+                     f"{row['contact_starts']['median']:>16.1f}, "
+                     f"{row['contact_starts']['p95']:.1f}")
     pair = paired_summary(results)
     if pair:
         d = pair["area_rmse_diff_m2"]
@@ -534,7 +562,8 @@ SUMMARY_FIELDS = ("name", "seed", "switch", "completed", "why_not", "average_are
                   "reference_area_m2", "area_rmse_m2", "area_std_m2", "distance_error_rms_m",
                   "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
                   "switches", "end_goal_distance_m", "acquired_s", "peak_bearing_deg",
-                  "p95_bearing_deg", "collisions", "wall_s")
+                  "p95_bearing_deg", "collisions", "contact_s", "min_centre_distance_m",
+                  "wall_s")
 
 
 def write_samples_csv(result: TrialResult, path: Path) -> None:

@@ -2,6 +2,7 @@
 the gondola's lowest point against the six planes, and three spheres along the axis against the
 other blimps. A contact pushes the hull out, reverses its normal velocity times the restitution,
 and is reported once when it starts (rising edge), with the time, the blimp and what it hit.
+Two blimps are in contact while their hulls overlap (this test); `contact_s` adds up how long.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ class Room:
         self.n = n
         self._in_contact = np.zeros((n, 6), bool)
         self._pair_contact = np.zeros((n, n), bool)
+        self._pair_since_us = np.zeros((n, n), np.int64)
+        self.contact_us = np.zeros((n, n), np.int64)   # ended contact time per pair (symmetric)
         self._reach_m: float | None = None
         self._next_check_us = 0
 
@@ -130,5 +133,13 @@ class Room:
                     events.append(Collision(time_us, int(i), f"blimp:{j}", max(closing, 0.0)))
                     events.append(Collision(time_us, int(j), f"blimp:{i}", max(closing, 0.0)))
             af.v = np.einsum("nji,nj->ni", af.rot, vw)
+        started, ended = contact & ~self._pair_contact, self._pair_contact & ~contact
+        self._pair_since_us[started] = time_us
+        self.contact_us[ended] += time_us - self._pair_since_us[ended]
         self._pair_contact = contact
         return events
+
+    def contact_s(self, time_us: int) -> float:
+        """Total time two hulls have touched (summed over pairs), up to time_us [s]."""
+        open_us = np.where(self._pair_contact, time_us - self._pair_since_us, 0)
+        return float(np.triu(self.contact_us + open_us, 1).sum()) * 1e-6

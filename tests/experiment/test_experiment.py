@@ -139,3 +139,12 @@ def test_command_line_refuses_bad_arguments(capsys):
     assert "does not fit" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         ex.main(["--switch", "maybe"])
+
+
+def test_min_centre_distance_is_the_closest_approach_in_3d():
+    # two samples, three blimps: the closest pair is 2-3 in the second sample, 0.5 m apart in
+    # height and 1.2 m along the ground -> 1.3 m
+    pos = np.array([[[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]],
+                    [[0.0, 0.0], [3.0, 0.0], [3.0, 1.2]]])
+    h = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.5]])
+    assert ex.min_centre_distance_m(h, pos) == pytest.approx(1.3)

@@ -180,6 +180,21 @@ def test_two_blimps_colliding_are_both_reported():
     assert sep > 2 * 0.6 * AF.semi_axes_m[0] * 0.9   # pushed apart, not passed through
 
 
+def test_contact_time_is_how_long_the_hulls_touch():
+    w = world(n=2, room=RoomParams(), scenario="line")
+    assert w.room.contact_s(w.time_us) == 0.0
+    w.set_rotor_commands(2, [0.5, 0.5, 0.0, 0.0])   # blimp 2 pushes into blimp 1 and keeps on
+    touching = []
+    for _ in range(4000):                         # one physics step at a time
+        w.step(w.dt_us * 1e-6)
+        touching.append(bool(w.room._pair_contact[0, 1]))  # the room's own overlap test
+    total = w.room.contact_s(w.time_us)
+    # the physics steps that found the hulls overlapping, each one step long
+    assert sum(touching) > 0 and total == pytest.approx(sum(touching) * w.dt_us * 1e-6)
+    starts = sum(1 for c in w.collisions if c.other == "blimp:1")
+    assert starts >= 1
+
+
 @pytest.mark.parametrize("dt_s,calls,expected_us", [
     (0.001, 10, 10_000),     # steps smaller than the 2.5 ms physics step add up
     (0.0001, 1000, 100_000),
