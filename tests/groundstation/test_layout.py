@@ -1,0 +1,239 @@
+"""The swarm layout (groundstation/layout.py) on exact, hand-made sightings: which blimps are
+observable from which sightings (nobody, one observer, a mutual pair, a chain), latency (a
+sighting applied at its capture time), an outlier gated, and a blimp unseen for seconds. The
+detections are made by inverting paper eqs 2-3 for known poses, so the estimator's inputs are
+what the detector would give; no simulator.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from groundstation.config import Calibration
+from groundstation.layout import SwarmLayout, wrap
+from groundstation.vision import Detection
+
+CAL = Calibration(228.5, (160.0, 120.0), (320, 240))
+AHEAD = 0.4     # camera ahead of the centre [m]
+L0 = 0.4        # the band's real size behind l_f [m]
+
+
+def detection(obs: tuple[float, float, float], tgt: tuple[float, float, float], sysid: int,
+              clipped: bool = False, scale: float = 1.0) -> Detection | None:
+    """What obs's camera sees of tgt (poses (north, east, heading) in any common frame), as a
+    band detection that eqs 2-3 invert exactly; None when outside the 70 deg field of view.
+    `scale` multiplies the range (an outlier)."""
+    n, e, h = obs
+    cn, ce = n + AHEAD * math.cos(h), e + AHEAD * math.sin(h)
+    dn, de = tgt[0] - cn, tgt[1] - ce
+    z = (dn * math.cos(h) + de * math.sin(h)) * scale      # forward
+    x = (-dn * math.sin(h) + de * math.cos(h)) * scale     # right
+    if z <= 0.1 or abs(math.atan2(x, z)) > math.radians(35):
+        return None
+    lf = CAL.focal_px * L0 / z
+    i = CAL.principal_point_px[0] + CAL.focal_px * x / z
+    return Detection(sysid, (i, 120.0), lf, L0, lf * lf, clipped, "band",
+                     (int(i - lf), 100, int(2 * lf), int(lf)))
+
+
+def layout(order=(1, 2, 3)) -> SwarmLayout:
+    return SwarmLayout(order, order[0], {s: CAL for s in order}, {s: AHEAD for s in order})
+
+
+def feed(lay: SwarmLayout, poses: dict, gyro_offset: dict, sees: list[tuple[int, int]],
+         t0: float, t1: float, rate_hz: float = 30.0, heading_rate: dict | None = None,
+         velocity: dict | None = None):
+    """Fly `poses` (true north, east, heading at t0; constant velocity and turn rate) from t0
+    to t1: BLIMP_STATE yaw = true heading - gyro_offset at 20 Hz, and the sightings `sees`
+    (observer, target) at rate_hz, each at its capture time. Returns the poses at t1."""
+    heading_rate = heading_rate or {}
+    velocity = velocity or {}
+
+    def pose(s, t):
+        n, e, h = poses[s]
+        vn, ve = velocity.get(s, (0.0, 0.0))
+        return (n + vn * (t - t0), e + ve * (t - t0), h + heading_rate.get(s, 0.0) * (t - t0))
+
+    steps = int(round((t1 - t0) * 60))
+    for k in range(steps + 1):
+        t = t0 + k / 60.0
+        if k % 3 == 0:
+            for s in poses:
+                n, e, h = pose(s, t)
+                lay.on_telemetry(s, t, wrap(h - gyro_offset[s]), heading_rate.get(s, 0.0), 1.2)
+        if k % int(60 / rate_hz) == 0:
+            for o in {o for o, _ in sees}:
+                dets = [d for o2, tg in sees if o2 == o
+                        if (d := detection(pose(o, t), pose(tg, t), tg)) is not None]
+                lay.on_detections(o, t, dets)
+    return {s: pose(s, t1) for s in poses}
+
+
+def in_leader_frame(poses: dict, s: int, leader: int = 1) -> tuple[float, float, float]:
+    """The truth the layout should give: blimp s ahead of / right of the leader, its heading
+    relative to the leader's."""
+    n, e, h = poses[leader]
+    dn, de = poses[s][0] - n, poses[s][1] - e
+    return (dn * math.cos(h) + de * math.sin(h), -dn * math.sin(h) + de * math.cos(h),
+            wrap(poses[s][2] - h))
+
+
+def _chain() -> dict:
+    """Leader 1 at the origin looking back at 2; 2 faces the leader and sees 3 20 deg to its
+    left, 1.5 m away; 3 faces 2. The leader cannot see 3, nor 3 the leader."""
+    p2 = (-1.3, -0.9)
+    h2 = math.atan2(-p2[1], -p2[0])
+    p3 = (p2[0] + 1.5 * math.cos(h2 - 0.35), p2[1] + 1.5 * math.sin(h2 - 0.35))
+    return {1: (0.0, 0.0, math.atan2(p2[1], p2[0])), 2: (*p2, h2),
+            3: (*p3, math.atan2(p2[1] - p3[1], p2[0] - p3[0]))}
+
+
+CHAIN = _chain()
+# Each gyro starts from its own unknown zero (the offset: the true heading at boot).
+OFFSETS = {1: 0.7, 2: -1.9, 3: 2.6}
+
+
+@pytest.mark.parametrize("sees, placed, observable", [
+    # nobody sees anybody: only the leader (the frame's origin) is known
+    ([], {2: False, 3: False}, {2: False, 3: False}),
+    # the leader sees 2: its position is known, its heading is not (nothing constrains it)
+    ([(1, 2)], {2: True, 3: False}, {2: False, 3: False}),
+    # 2 sees the leader only: 2 is on a circle round it, neither position nor heading known
+    ([(2, 1)], {2: True, 3: False}, {2: False, 3: False}),
+    # mutual: the leader and 2 see each other: 2's position and heading are known
+    ([(1, 2), (2, 1)], {2: True, 3: False}, {2: True, 3: False}),
+    # a chain leader <-> 2 <-> 3: 3 is known through 2 though the leader never sees it
+    ([(1, 2), (2, 1), (2, 3), (3, 2)], {2: True, 3: True}, {2: True, 3: True}),
+    # 2 known (mutual) and 2 sees 3: 3's position is known, its heading is not
+    ([(1, 2), (2, 1), (2, 3)], {2: True, 3: True}, {2: True, 3: False}),
+])
+def test_observability_follows_the_sightings(sees, placed, observable):
+    lay = layout()
+    end = feed(lay, CHAIN, OFFSETS, sees, 0.0, 2.0)
+    est = lay.estimate(2.0)
+    assert est.leader == 1 and est[1].observable and est[1].x_m == 0.0
+    for s in (2, 3):
+        assert est[s].placed == placed[s], s
+        assert est[s].observable == observable[s], s
+        want = in_leader_frame(end, s)
+        if observable[s]:
+            assert est[s].x_m == pytest.approx(want[0], abs=0.02)
+            assert est[s].y_m == pytest.approx(want[1], abs=0.02)
+            assert wrap(est[s].heading_rad - want[2]) == pytest.approx(0.0, abs=0.01)
+
+
+def test_mutual_observation_gives_the_relative_heading_exactly():
+    # one simultaneous pair of sightings fixes the relative heading: no motion needed
+    poses = {1: (0.0, 0.0, 2.0),
+             2: (1.6 * math.cos(2.2), 1.6 * math.sin(2.2), 2.2 + math.pi - 0.3)}
+    lay = layout((1, 2))
+    lay.on_telemetry(1, 0.0, 0.1, 0.0, 1.2)     # gyro yaws with arbitrary zeros
+    lay.on_telemetry(2, 0.0, -2.5, 0.0, 1.0)
+    lay.on_detections(1, 0.0, [detection(poses[1], poses[2], 2)])
+    lay.on_detections(2, 0.0, [detection(poses[2], poses[1], 1)])
+    est = lay.estimate(0.0)
+    want = in_leader_frame(poses, 2)
+    assert wrap(est[2].heading_rad - want[2]) == pytest.approx(0.0, abs=1e-9)
+    assert est[2].heading_sigma_rad < 0.05
+    assert lay.counts["mutual"] == 1
+
+
+def test_latency_a_late_frame_is_applied_at_its_capture_time():
+    # blimp 2 moves at 0.5 m/s; camera 1's frame of t = 1.0 s arrives after camera 2's of
+    # t = 1.05 s: replayed in time order it gives exactly what in-order delivery gives
+    poses = {1: (0.0, 0.0, math.pi), 2: (-1.5, 0.0, 0.0)}
+    offsets = {1: 0.3, 2: -0.4}
+    vel = {2: (0.5, 0.0)}
+    sees = [(1, 2), (2, 1)]
+
+    def run(late: bool) -> SwarmLayout:
+        lay = layout((1, 2))
+        feed(lay, poses, offsets, sees, 0.0, 0.95, velocity=vel)
+        for s in (1, 2):
+            lay.on_telemetry(s, 1.05, wrap(poses[s][2] - offsets[s]), 0.0, 1.2)
+
+        def at(t, s):
+            return (poses[s][0] + vel.get(s, (0, 0))[0] * t, poses[s][1], poses[s][2])
+
+        first = (1, 1.0, [detection(at(1.0, 1), at(1.0, 2), 2)])
+        second = (2, 1.05, [detection(at(1.05, 2), at(1.05, 1), 1)])
+        for obs, t, dets in ([second, first] if late else [first, second]):
+            lay.on_detections(obs, t, dets)
+        return lay
+
+    in_order, late = run(False), run(True)
+    assert late.counts["replayed"] == 1 and late.counts["late"] == 0
+    a, b = in_order.estimate(1.2), late.estimate(1.2)
+    assert b[2].x_m == pytest.approx(a[2].x_m, abs=1e-9)
+    assert b[2].y_m == pytest.approx(a[2].y_m, abs=1e-9)
+    # and predicted to the query time: 2 moved on toward the leader, who faces it
+    assert b[2].x_m == pytest.approx(1.5 - 0.5 * 1.2, abs=0.05)
+
+
+def test_a_sighting_older_than_the_replay_window_is_dropped():
+    # 1 s behind the newest measurement: too late to be fused, counted
+    lay = layout((1, 2))
+    poses = {1: (0.0, 0.0, math.pi), 2: (-1.5, 0.0, 0.0)}
+    feed(lay, poses, {1: 0.0, 2: 0.0}, [(1, 2)], 0.0, 2.0)
+    lay.on_detections(1, 0.5, [detection(poses[1], poses[2], 2)])
+    assert lay.counts["late"] == 1
+
+
+def test_an_outlier_is_gated():
+    # a mutual pair tracked for 2 s, then one sighting at twice the range: refused, unchanged
+    poses = {1: (0.0, 0.0, math.pi), 2: (-1.5, 0.2, 0.1)}
+    lay = layout((1, 2))
+    feed(lay, poses, {1: 0.5, 2: -0.5}, [(1, 2), (2, 1)], 0.0, 2.0)
+    before = lay.estimate(2.0)[2]
+    gated = lay.counts["gated"]
+    lay.on_detections(1, 2.01, [detection(poses[1], poses[2], 2, scale=2.0)])
+    after = lay.estimate(2.01)[2]
+    assert lay.counts["gated"] == gated + 1
+    assert after.x_m == pytest.approx(before.x_m, abs=0.01)
+    assert after.y_m == pytest.approx(before.y_m, abs=0.01)
+
+
+def test_unseen_for_seconds_then_seen_again():
+    # seen (mutual), then out of every camera for 4 s: its position sigma grows past the
+    # observable bound; seen again, it is observable at once, at the right place
+    poses = {1: (0.0, 0.0, math.pi), 2: (-1.5, 0.0, 0.0)}
+    offsets = {1: 0.2, 2: 1.1}
+    lay = layout((1, 2))
+    feed(lay, poses, offsets, [(1, 2), (2, 1)], 0.0, 2.0)
+    assert lay.estimate(2.0)[2].observable
+    feed(lay, poses, offsets, [], 2.0, 6.0)
+    gone = lay.estimate(6.0)[2]
+    assert not gone.observable and gone.placed
+    assert gone.position_sigma_m > 0.5
+    feed(lay, poses, offsets, [(1, 2), (2, 1)], 6.0, 6.5)
+    back = lay.estimate(6.5)[2]
+    assert back.observable
+    assert back.x_m == pytest.approx(1.5, abs=0.03) and back.y_m == pytest.approx(0, abs=0.03)
+
+
+def test_a_leader_switch_re_expresses_the_layout():
+    # the same swarm seen from the new leader's frame: 1 and 3 where they truly are from 2
+    lay = layout()
+    end = feed(lay, CHAIN, OFFSETS, [(1, 2), (2, 1), (2, 3), (3, 2)], 0.0, 2.0)
+    est = lay.estimate(2.0, leader=2)
+    assert est.leader == 2 and est[2].x_m == 0.0
+    for s in (1, 3):
+        want = in_leader_frame(end, s, leader=2)
+        assert est[s].x_m == pytest.approx(want[0], abs=0.02)
+        assert est[s].y_m == pytest.approx(want[1], abs=0.02)
+        assert wrap(est[s].heading_rad - want[2]) == pytest.approx(0.0, abs=0.01)
+        assert est[s].observable
+
+
+def test_gyro_drift_is_followed_by_repeated_mutual_sightings():
+    # blimp 2's gyro drifts 0.01 rad/s (0.4 rad in 40 s): the mutual sightings keep its
+    # heading right to within a degree
+    poses = {1: (0.0, 0.0, math.pi), 2: (-1.5, 0.0, 0.0)}
+    lay = layout((1, 2))
+    for k in range(40):
+        offsets = {1: 0.0, 2: 0.01 * k}
+        feed(lay, poses, offsets, [(1, 2), (2, 1)], float(k), k + 1.0)
+    est = lay.estimate(40.0)[2]
+    assert wrap(est.heading_rad - math.pi) == pytest.approx(0.0, abs=math.radians(1))
