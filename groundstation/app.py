@@ -34,6 +34,7 @@ from groundstation.control import (
 )
 from groundstation.estimate import Tracker, TrackEstimate, TrackParams
 from groundstation.events import AlertCleared, AlertRaised, EventStream
+from groundstation.layout import LayoutEstimate, SwarmLayout
 from groundstation.pilot import (
     ManualInput,
     OperatorCommand,
@@ -129,6 +130,13 @@ class Pipeline:
         self.strict = strict if strict is not None else os.environ.get(STRICT_ENV) == "1"
         self.controller_errors = 0
         self._own_alert_keys: dict[tuple[AlertKind, int], Alert] = {}
+        # the swarm layout (layout.py): read-only here, no setpoint depends on it yet
+        self.layout = SwarmLayout(cfg.order, self.swarm.leader,
+                                  {b.sysid: b.calibration for b in cfg.blimps},
+                                  {b.sysid: b.envelope_length_m / 2.0 for b in cfg.blimps})
+        self.layout_errors = 0
+        self.layout_error: str | None = None
+        self.last_layout: LayoutEstimate | None = None   # at the last control step
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -149,6 +157,7 @@ class Pipeline:
         yaw_rate = tel.yaw_rate_rad_s if tel is not None and t_s - tel.t_s < TELEMETRY_STALE_S \
             else 0.0
         self.trackers[observer].update(t_s, dets, yaw_rate)
+        self._layout_call(self.layout.on_detections, observer, t_s, dets)
         if frame_bgr is not None:
             st.frames += 1
             st.last_frame_s = t_s
@@ -178,10 +187,13 @@ class Pipeline:
             return False
         st = self.status[sysid]
         prev, st.telemetry = st.telemetry, tel
+        self._layout_call(self.layout.on_telemetry, sysid, tel.t_s, tel.yaw_rad,
+                          tel.yaw_rate_rad_s, tel.height_m)
         if (prev is None or prev.time_boot_ms < 0 or tel.time_boot_ms < 0
                 or tel.time_boot_ms + REBOOT_BACKSTEP_MS >= prev.time_boot_ms):
             return False
         self.reboots[sysid] = self.reboots.get(sysid, 0) + 1
+        self._layout_call(self.layout.on_reboot, sysid)
         st.slot = replace(st.slot, follower=FollowerState(), following=0, last_step_s=None)
         self.swarm.rejoin(sysid, tel.t_s, lambda o, g: self.has_track(o, g, tel.t_s))
         return True
@@ -244,7 +256,26 @@ class Pipeline:
             self.status[sysid].setpoint = sp
             setpoints[sysid] = sp
         self._note_alerts(t_s)
+        self.last_layout = self._layout_call(self.layout.estimate, t_s, self.swarm.leader)
         return setpoints
+
+    def layout_at(self, t_s: float) -> LayoutEstimate | None:
+        """The swarm layout predicted to t_s, in the current leader's frame."""
+        return self._layout_call(self.layout.estimate, t_s, self.swarm.leader)
+
+    def _layout_call(self, fn, *args):
+        """The layout is an estimate only: an exception in it never stops the flight (it is
+        counted, and raised where strict, as a controller's)."""
+        try:
+            out = fn(*args)
+            self.layout_error = None
+            return out
+        except Exception as exc:
+            self.layout_errors += 1
+            self.layout_error = f"{type(exc).__name__}: {exc}"
+            if self.strict:
+                raise
+            return None
 
     def _setpoint(self, sysid: int, t_s: float, command: OperatorCommand) -> Setpoint:
         """The leader's from the operator's sticks; every other blimp's from the formation."""
