@@ -20,7 +20,7 @@ from groundstation.config import Calibration
 from groundstation.estimate import bearing_only, relative_position
 from groundstation.vision import Detection
 
-NB = 5                     # state per blimp: north, east [m], v_north, v_east [m/s], b [rad]
+NB = 6                     # per blimp: north, east [m], v_north, v_east [m/s], b [rad], b' [rad/s]
 UNKNOWN_SIGMA_RAD = 10.0   # a gyro offset nobody has observed (a flag more than a sigma)
 UNPLACED_SIGMA_M = 50.0    # a position nobody has observed
 
@@ -41,11 +41,16 @@ def _rot(h: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LayoutParams:
-    accel_sigma_m_s2: float = 0.3          # white acceleration of each blimp relative to the ref
-    offset_walk_rad2_s: float = 2e-4       # gyro-offset random walk (drift 8-9 deg by 40 s)
+    accel_sigma_m_s2: float = 0.1          # white acceleration of each blimp (lockstep-tuned)
+    offset_walk_rad2_s: float = 1e-5       # gyro-offset random walk ...
+    drift_walk_rad2_s3: float = 1e-8       # ... and its rate's (drift 8-9 deg, up to 32, by 40 s)
+    drift_sigma_rad_s: float = 0.002       # a gyro drift rate before anything is known of it
+    sideslip_sigma_m_s: float = 0.06       # a blimp flies along its nose: velocity across it
+    sideslip_rate_hz: float = 10.0         # that pseudo-measurement this often per blimp
+    sideslip_heading_rad: float = 0.5      # ... once its heading is known to this
     pixel_sigma_px: float = 0.7            # detector noise on i and l_f (as estimate.py)
     range_sigma_frac: float = 0.03         # eqs 2-3 range error floor (3.5 % worst, tinted)
-    bearing_sigma_floor_rad: float = 0.01  # centroid of a partly shaded outline
+    bearing_sigma_floor_rad: float = 0.025  # outline centroid vs centre: +-0.02 rad measured
     mutual_window_s: float = 0.1           # two sightings this close in time are simultaneous
     mutual_sigma_rad: float = 0.03         # relative heading of one mutual observation
     heading_known_rad: float = 0.35        # an observer's offset below this: range + bearing
@@ -114,6 +119,13 @@ class _Yaw:
 
 
 @dataclass(frozen=True)
+class _Along:
+    """The along-the-nose pseudo-measurement of blimp sysid at t_s (layout._update_along)."""
+    t_s: float
+    sysid: int
+
+
+@dataclass(frozen=True)
 class _Sighting:
     """One detection as the layout keeps it: observer -> target at capture time t_s."""
     t_s: float
@@ -144,15 +156,17 @@ class SwarmLayout:
         self.ekf.x = np.zeros((n, 1))
         P = np.zeros((n, n))
         for s in self.order:
-            if s != self.ref:
-                a = NB * self.index[s]
-                P[a:a + NB, a:a + NB] = np.diag([UNPLACED_SIGMA_M**2] * 2 + [0.5**2] * 2
-                                                + [UNKNOWN_SIGMA_RAD**2])
+            a = NB * self.index[s]
+            P[a:a + NB, a:a + NB] = np.diag([UNPLACED_SIGMA_M**2] * 2 + [0.5**2] * 2
+                                            + [UNKNOWN_SIGMA_RAD**2,
+                                               self.p.drift_sigma_rad_s**2])
         self.ekf.P = P
+        self._pin_reference()
         self.t_s: float | None = None          # time of the filter state
         self.placed = {s: s == self.ref for s in self.order}
         self.yaws = {s: _Yaw() for s in self.order}
         self.last_seen: dict[tuple[int, int], _Sighting] = {}
+        self._next_along_s = {s: -math.inf for s in self.order}
         self.gated_in_row: dict[tuple[int, int], int] = {}
         # (time, seq, sighting, x, P, placed) after each applied sighting: the replay buffer
         self._history: list[tuple[float, int, _Sighting, np.ndarray, np.ndarray, dict]] = []
@@ -168,6 +182,9 @@ class SwarmLayout:
                      height_m: float) -> None:
         if sysid in self.yaws:
             self.yaws[sysid].add(t_s, yaw_rad, yaw_rate_rad_s, height_m)
+            if t_s >= self._next_along_s[sysid]:
+                self._next_along_s[sysid] = t_s + 1.0 / self.p.sideslip_rate_hz
+                self._add(_Along(t_s, sysid))
 
     def on_reboot(self, sysid: int) -> None:
         """A blimp restarted: its gyro yaw starts again from 0, so its offset is unknown again
@@ -178,11 +195,13 @@ class SwarmLayout:
         if sysid == self.ref and len(self.order) > 1:
             others = [s for s in self.order if s != sysid]
             self.set_leader(min(others, key=lambda s: self._var(s, 4)))
-        a = NB * self.index[sysid] + 4
+        a = NB * self.index[sysid] + 4          # its position stays: only the offset goes
         P = self.ekf.P
-        P[a, :] = 0.0
-        P[:, a] = 0.0
+        P[a:a + 2, :] = 0.0
+        P[:, a:a + 2] = 0.0
         P[a, a] = UNKNOWN_SIGMA_RAD**2
+        P[a + 1, a + 1] = self.p.drift_sigma_rad_s**2
+        self.ekf.x[a:a + 2] = 0.0
         self._reset_history()
 
     def on_detections(self, observer: int, t_s: float, detections: list[Detection]) -> None:
@@ -214,11 +233,8 @@ class SwarmLayout:
         J = self._rebase_jacobian(x, leader)
         self.ekf.x = self._rebase(x, leader)
         self.ekf.P = J @ P @ J.T
-        a = NB * self.index[leader]
-        self.ekf.P[a:a + NB, :] = 0.0
-        self.ekf.P[:, a:a + NB] = 0.0
-        self.ekf.x[a:a + NB] = 0.0
         self.ref = leader
+        self._pin_reference()
         self.placed[leader] = True
         self._reset_history()
 
@@ -251,26 +267,35 @@ class SwarmLayout:
         self.t_s = t_s
 
     def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Constant velocity relative to the reference, white acceleration; offsets random walk.
-        The reference's own block stays zero."""
+        """Every blimp at constant velocity with white acceleration (filterpy's discrete white
+        noise), positions relative to the reference's: p_k += (v_k - v_ref) dt; each offset
+        drifts at a rate that walks. The reference's position and offset stay zero."""
         n = NB * len(self.order)
-        F, Q = np.eye(n), np.zeros((n, n))
+        F, Q_abs, A = np.eye(n), np.zeros((n, n)), np.eye(n)
         q = Q_discrete_white_noise(2, dt, self.p.accel_sigma_m_s2**2)
+        qb = Q_discrete_white_noise(2, dt, self.p.drift_walk_rad2_s3)
+        qb[0, 0] += self.p.offset_walk_rad2_s * dt
+        r = NB * self.index[self.ref]
         for s in self.order:
-            if s == self.ref:
-                continue
             a = NB * self.index[s]
             for axis in (0, 1):
-                F[a + axis, a + 2 + axis] = dt
                 ix = [a + axis, a + 2 + axis]
-                Q[np.ix_(ix, ix)] = q
-            Q[a + 4, a + 4] = self.p.offset_walk_rad2_s * dt
-        return F, Q
+                Q_abs[np.ix_(ix, ix)] = q
+                if s != self.ref:
+                    F[a + axis, a + 2 + axis] = dt
+                    F[a + axis, r + 2 + axis] = -dt
+                    A[a + axis, r + axis] = -1.0
+            if s != self.ref:
+                F[a + 4, a + 5] = dt
+                Q_abs[a + 4:a + 6, a + 4:a + 6] = qb
+        for k in (0, 1, 4, 5):
+            A[r + k, :] = 0.0            # the reference's own position and offset: zero
+        return F, A @ Q_abs @ A.T
 
     def _yaw(self, sysid: int, t_s: float) -> float | None:
         return self.yaws[sysid].yaw_at(t_s, self.p.telemetry_extrapolate_s)
 
-    def _add(self, sighting: _Sighting) -> None:
+    def _add(self, sighting: _Sighting | _Along) -> None:
         """Apply one sighting at its capture time: at once when it is the newest, else by
         replaying the buffer from just before it (a camera that delivers late)."""
         self._seq += 1
@@ -296,10 +321,11 @@ class SwarmLayout:
             self._apply(s)
             self._remember(s)
 
-    def _remember(self, sighting: _Sighting) -> None:
+    def _remember(self, sighting: _Sighting | _Along) -> None:
         self._history.append((sighting.t_s, self._seq, sighting, self.ekf.x.copy(),
                               self.ekf.P.copy(), dict(self.placed)))
-        self.last_seen[(sighting.observer, sighting.target)] = sighting
+        if isinstance(sighting, _Sighting):
+            self.last_seen[(sighting.observer, sighting.target)] = sighting
         while self._history and self._history[0][0] < self.t_s - self.p.replay_s:
             t0, _, _, x, P, placed = self._history.pop(0)
             self._base = (t0, x, P, placed)
@@ -308,8 +334,11 @@ class SwarmLayout:
         self._history.clear()
         self._base = (self.t_s, self.ekf.x.copy(), self.ekf.P.copy(), dict(self.placed))
 
-    def _apply(self, m: _Sighting) -> None:
+    def _apply(self, m: _Sighting | _Along) -> None:
         self._predict(m.t_s)
+        if isinstance(m, _Along):
+            self._update_along(m)
+            return
         o, t = m.observer, m.target
         yaw_o = self._yaw(o, m.t_s)
         if yaw_o is None:
@@ -327,14 +356,12 @@ class SwarmLayout:
                 self._update_range_bearing(m, yaw_o)
             return
         # the observer's heading is unknown: its own sighting gives it once both positions
-        # are known; until then only the centre-to-centre distance (rotation invariant)
+        # are known (others' sightings placed it). Until then it tells nothing that a Gaussian
+        # holds: the observer is somewhere on a circle round the target (a range-only update
+        # there collapses the circle onto the tangent at the first guess: not done).
         if self._position_known(o) and self._position_known(t):
             self._init_heading(m, yaw_o)
             self._update_range_bearing(m, yaw_o)
-        elif self.placed[t] and not self.placed[o]:
-            self._place_observer(m, yaw_o)
-        elif self.placed[t] and self.placed[o]:
-            self._update_range(m)
 
     # measurement models: one small function each (Crazyflie's mm_*.c)
 
@@ -398,10 +425,13 @@ class SwarmLayout:
         self.counts["applied"] += 1
 
     def _pin_reference(self) -> None:
+        """The reference is the frame's origin and its gyro the frame's axes: its position and
+        offset are zero, exactly (its velocity is a state like any other)."""
         a = NB * self.index[self.ref]
-        self.ekf.x[a:a + NB] = 0.0
-        self.ekf.P[a:a + NB, :] = 0.0
-        self.ekf.P[:, a:a + NB] = 0.0
+        for k in (0, 1, 4, 5):
+            self.ekf.x[a + k] = 0.0
+            self.ekf.P[a + k, :] = 0.0
+            self.ekf.P[:, a + k] = 0.0
 
     def _update_range_bearing(self, m: _Sighting, yaw_o: float) -> None:
         x = self.ekf.x
@@ -412,10 +442,16 @@ class SwarmLayout:
         key = (m.observer, m.target)
         if self._gated(z, R, H, hx, self.p.gate_chi2_2dof, key, (1,)):
             self._ekf_update(z, R, H, hx, (1,))
-        elif self.gated_in_row[key] >= self.p.reinit_after and m.target != self.ref:
-            self.counts["reinit"] += 1          # it really is elsewhere: restart it there
+        elif self.gated_in_row[key] >= self.p.reinit_after:
+            # sightings that keep disagreeing: whichever of the two is the less sure of is
+            # wrong; the target restarts where the sighting puts it, an observer is lost
+            self.counts["reinit"] += 1
             self.gated_in_row[key] = 0
-            self._place_target(m, yaw_o)
+            if m.target != self.ref and (m.observer == self.ref or self._position_sigma(
+                    m.target) >= self._position_sigma(m.observer)):
+                self._place_target(m, yaw_o)
+            else:
+                self._lose(m.observer)
 
     def _update_bearing(self, m: _Sighting, yaw_o: float) -> None:
         x = self.ekf.x
@@ -426,28 +462,34 @@ class SwarmLayout:
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (m.observer, m.target), (0,)):
             self._ekf_update(z, R, H, hx, (0,))
 
+    def _update_along(self, m: _Along) -> None:
+        """A blimp flies along its nose (fins, no side thrust): its velocity across its heading
+        h = yaw + b is zero, to sideslip_sigma. Where the others' sightings give its velocity,
+        this ties b to the direction it moves: the motion cue to its heading."""
+        k = m.sysid
+        if k != self.ref and not (self.placed[k] and self._heading_known(k)):
+            return
+        yaw = self._yaw(k, m.t_s)
+        if yaw is None:
+            return
+        a = NB * self.index[k]
+        x = self.ekf.x
+        h = yaw + x[a + 4, 0]
+        vn, ve = x[a + 2, 0], x[a + 3, 0]
+        H = np.zeros((1, len(x)))
+        H[0, a + 2], H[0, a + 3] = -math.sin(h), math.cos(h)
+        H[0, a + 4] = -(math.cos(h) * vn + math.sin(h) * ve)
+        hx = np.array([[-math.sin(h) * vn + math.cos(h) * ve]])
+        z = np.zeros((1, 1))
+        R = np.array([[self.p.sideslip_sigma_m_s**2]])
+        if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (k, k), ()):
+            self._ekf_update(z, R, H, hx, ())
+
     def _centre_distance(self, m: _Sighting) -> float:
         """Observer centre to target centre from the camera's range and bearing: the same in
         every frame, so it needs no heading."""
         a = self.ahead[m.observer]
         return float(np.linalg.norm(a * _dir(0.0) + m.distance_m * _dir(m.bearing_rad)))
-
-    def _update_range(self, m: _Sighting) -> None:
-        on, oe, _ = self._blocks(m.observer)
-        tn, te, _ = self._blocks(m.target)
-        x = self.ekf.x
-        d = np.array([x[tn, 0] - x[on, 0], x[te, 0] - x[oe, 0]])
-        r = float(np.linalg.norm(d))
-        if r < 1e-6:
-            return
-        H = np.zeros((1, len(x)))
-        H[0, tn], H[0, te] = d / r
-        H[0, on], H[0, oe] = -d / r
-        hx = np.array([[r]])
-        z = np.array([[self._centre_distance(m)]])
-        R = np.array([[m.distance_sigma_m**2]])
-        if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (m.observer, m.target), ()):
-            self._ekf_update(z, R, H, hx, ())
 
     # small geometric solvers: where the filter has no linearisation point yet
 
@@ -465,6 +507,18 @@ class SwarmLayout:
         P[a + 2, a + 2] = P[a + 3, a + 3] = 0.3**2
         self.placed[s] = True
 
+    def _lose(self, s: int) -> None:
+        """Nothing is known of blimp s any more (its own sightings contradict its estimate and
+        nobody else's fix it): unplaced, its offset unknown, until sightings place it again."""
+        a = NB * self.index[s]
+        P = self.ekf.P
+        P[a:a + NB, :] = 0.0
+        P[:, a:a + NB] = 0.0
+        P[a:a + NB, a:a + NB] = np.diag([UNPLACED_SIGMA_M**2] * 2 + [0.5**2] * 2
+                                        + [UNKNOWN_SIGMA_RAD**2, self.p.drift_sigma_rad_s**2])
+        self.ekf.x[a:a + NB] = 0.0
+        self.placed[s] = False
+
     def _place_target(self, m: _Sighting, yaw_o: float) -> None:
         """An observer of known pose sees t: t = p_o + a dir(h_o) + d dir(h_o + psi)."""
         on, oe, ob = self._blocks(m.observer)
@@ -479,22 +533,6 @@ class SwarmLayout:
         cov = (P[on:on + 2, on:on + 2] + m.distance_sigma_m**2 * np.outer(u, u)
                + lever**2 * sb2 * np.outer(perp, perp))
         self._set_block(m.target, pos, cov)
-
-    def _place_observer(self, m: _Sighting, yaw_o: float) -> None:
-        """An observer of unknown heading sees a placed t: it is on a circle round t. It is put
-        behind t (on t's heading, if known, else on the reference's), with the circle's
-        uncertainty along it; `observable` stays False until something else fixes it."""
-        tn, te, tb = self._blocks(m.target)
-        x = self.ekf.x
-        r = self._centre_distance(m)
-        ht = (self._yaw(m.target, m.t_s) or 0.0) + x[tb, 0] if self._heading_known(m.target) \
-            else 0.0
-        u = _dir(ht)
-        pos = np.array([x[tn, 0], x[te, 0]]) - r * u
-        perp = np.array([-u[1], u[0]])
-        cov = (m.distance_sigma_m**2 + 0.01) * np.outer(u, u) + (r * 1.5)**2 * np.outer(perp,
-                                                                                         perp)
-        self._set_block(m.observer, pos, cov)
 
     def _init_heading(self, m: _Sighting, yaw_o: float) -> None:
         """o and t at known positions, o sees t at psi: p_t - p_o = Rot(h_o) W, with W =
@@ -559,15 +597,18 @@ class SwarmLayout:
     # -- re-expressing the state in another blimp's frame ------------------------------------
 
     def _rebase(self, x: np.ndarray, new: int) -> np.ndarray:
+        """The state in blimp new's frame: positions relative to it, every vector turned by
+        -b_new, every offset and drift less new's."""
         a = NB * self.index[new]
-        pr, vr, br = x[a:a + 2, 0], x[a + 2:a + 4, 0], x[a + 4, 0]
+        pr, br, dr = x[a:a + 2, 0].copy(), x[a + 4, 0], x[a + 5, 0]
         R = _rot(-br)
         out = x.copy()
         for s in self.order:
             k = NB * self.index[s]
             out[k:k + 2, 0] = R @ (x[k:k + 2, 0] - pr)
-            out[k + 2:k + 4, 0] = R @ (x[k + 2:k + 4, 0] - vr)
+            out[k + 2:k + 4, 0] = R @ x[k + 2:k + 4, 0]
             out[k + 4, 0] = wrap(x[k + 4, 0] - br)
+            out[k + 5, 0] = x[k + 5, 0] - dr
         return out
 
     def _rebase_jacobian(self, x: np.ndarray, new: int) -> np.ndarray:

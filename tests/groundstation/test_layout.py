@@ -100,8 +100,8 @@ OFFSETS = {1: 0.7, 2: -1.9, 3: 2.6}
     ([], {2: False, 3: False}, {2: False, 3: False}),
     # the leader sees 2: its position is known, its heading is not (nothing constrains it)
     ([(1, 2)], {2: True, 3: False}, {2: False, 3: False}),
-    # 2 sees the leader only: 2 is on a circle round it, neither position nor heading known
-    ([(2, 1)], {2: True, 3: False}, {2: False, 3: False}),
+    # 2 sees the leader only: 2 is somewhere on a circle round it: not placed at all
+    ([(2, 1)], {2: False, 3: False}, {2: False, 3: False}),
     # mutual: the leader and 2 see each other: 2's position and heading are known
     ([(1, 2), (2, 1)], {2: True, 3: False}, {2: True, 3: False}),
     # a chain leader <-> 2 <-> 3: 3 is known through 2 though the leader never sees it
@@ -196,19 +196,19 @@ def test_an_outlier_is_gated():
 
 
 def test_unseen_for_seconds_then_seen_again():
-    # seen (mutual), then out of every camera for 4 s: its position sigma grows past the
+    # seen (mutual), then out of every camera for 6 s: its position sigma grows past the
     # observable bound; seen again, it is observable at once, at the right place
     poses = {1: (0.0, 0.0, math.pi), 2: (-1.5, 0.0, 0.0)}
     offsets = {1: 0.2, 2: 1.1}
     lay = layout((1, 2))
     feed(lay, poses, offsets, [(1, 2), (2, 1)], 0.0, 2.0)
     assert lay.estimate(2.0)[2].observable
-    feed(lay, poses, offsets, [], 2.0, 6.0)
-    gone = lay.estimate(6.0)[2]
+    feed(lay, poses, offsets, [], 2.0, 8.0)
+    gone = lay.estimate(8.0)[2]
     assert not gone.observable and gone.placed
     assert gone.position_sigma_m > 0.5
-    feed(lay, poses, offsets, [(1, 2), (2, 1)], 6.0, 6.5)
-    back = lay.estimate(6.5)[2]
+    feed(lay, poses, offsets, [(1, 2), (2, 1)], 8.0, 8.5)
+    back = lay.estimate(8.5)[2]
     assert back.observable
     assert back.x_m == pytest.approx(1.5, abs=0.03) and back.y_m == pytest.approx(0, abs=0.03)
 
