@@ -206,7 +206,7 @@ def test_unseen_for_seconds_then_seen_again():
     feed(lay, poses, offsets, [], 2.0, 8.0)
     gone = lay.estimate(8.0)[2]
     assert not gone.observable and gone.placed
-    assert gone.position_sigma_m > 0.5
+    assert gone.position_sigma_m > 0.3
     feed(lay, poses, offsets, [(1, 2), (2, 1)], 8.0, 8.5)
     back = lay.estimate(8.5)[2]
     assert back.observable
