@@ -1,7 +1,7 @@
 """What the page shows, as one JSON-ready dict built from the running ground station: leader,
 pending switch, alerts, roles, tracks, detections, setpoints, telemetry, links and, in simulation,
-the ground truth. Also the top view's estimated formation (placed from the camera tracks, paper
-eqs (2)-(3), and each blimp's own yaw) and the event log (switches, alerts, failsafes, arming),
+the ground truth. Also the top view's estimated formation (the swarm layout, in the leader's
+frame: groundstation/layout.py) and the event log (switches, alerts, failsafes, arming),
 found by comparing successive looks.
 """
 
@@ -16,6 +16,7 @@ import mavlink_dialect
 from groundstation.api import StationView
 from groundstation.app import Pipeline
 from groundstation.control import SetpointMode
+from groundstation.layout import LayoutEstimate
 from groundstation.swarm import Role
 from groundstation.ui.tiles import identity_bgr
 
@@ -47,52 +48,24 @@ class Extras:
 
 # -- the estimated formation of the top view ---------------------------------------------------
 
-def place_formation(order: tuple[int, ...], leader: int,
-                    tracks: dict[tuple[int, int], tuple[float, float]],
-                    yaw: dict[int, float], camera_ahead_m: dict[int, float],
-                    follows: dict[int, int]) -> dict[int, dict]:
-    """Positions (north, east) relative to the leader as the ground station estimates them:
-    blimp u, seeing placed blimp p at distance d and bearing b (positive right) from its camera,
-    sits at P_p - c_u dir(yaw_u) - d dir(yaw_u + b); a placed blimp seeing u places it the other
-    way. Headings are each blimp's own yaw estimate (gyro-integrated, no magnetometer)."""
+TOP_VIEW_SIGMA_M = 1.0     # a blimp placed less surely than this is listed as not placed
 
-    def ahead(sysid: int, angle: float, dist: float) -> tuple[float, float]:
-        return dist * math.cos(angle), dist * math.sin(angle)
 
-    placed: dict[int, dict] = {leader: {"n": 0.0, "e": 0.0, "yaw": yaw.get(leader, 0.0),
-                                        "via": "leader"}} if leader in order else {}
-    changed = True
-    while changed:
-        changed = False
-        for u in order:
-            if u in placed:
-                continue
-            # u's own track first: of whom it follows, then of any placed blimp
-            cands = sorted(placed, key=lambda p: (p != follows.get(u), order.index(p)))
-            for p in cands:
-                if (u, p) in tracks:
-                    d, b = tracks[(u, p)]
-                    yu = yaw.get(u, 0.0)
-                    cn, ce = ahead(u, yu, camera_ahead_m.get(u, 0.0))
-                    dn, de = ahead(u, yu + b, d)
-                    placed[u] = {"n": placed[p]["n"] - cn - dn, "e": placed[p]["e"] - ce - de,
-                                 "yaw": yu, "via": f"{u} sees {p}"}
-                    break
-            else:
-                for p in cands:
-                    if (p, u) in tracks:
-                        d, b = tracks[(p, u)]
-                        yp = yaw.get(p, 0.0)
-                        cn, ce = ahead(p, yp, camera_ahead_m.get(p, 0.0))
-                        dn, de = ahead(p, yp + b, d)
-                        placed[u] = {"n": placed[p]["n"] + cn + dn,
-                                     "e": placed[p]["e"] + ce + de,
-                                     "yaw": yaw.get(u, 0.0), "via": f"{p} sees {u}"}
-                        break
-            if u in placed:
-                changed = True
-    return {s: {k: (_r(v) if isinstance(v, float) else v) for k, v in p.items()}
-            for s, p in placed.items()}
+def top_view(layout: LayoutEstimate | None) -> dict[int, dict]:
+    """The top view from the swarm layout (groundstation/layout.py, DESIGN.md contract 8): each
+    placed blimp in the leader's frame, n ahead of the leader's nose and e to its right [m], yaw
+    its heading relative to the leader's [rad] (so the leader points up and the picture holds
+    still while the formation does), with its 1-sigma position and whether it is observable."""
+    if layout is None:
+        return {}
+    out = {}
+    for s, b in layout.blimps.items():
+        if s != layout.leader and not (b.placed and b.position_sigma_m < TOP_VIEW_SIGMA_M):
+            continue
+        out[s] = {"n": _r(b.x_m), "e": _r(b.y_m), "yaw": _r(b.heading_rad),
+                  "via": "leader" if s == layout.leader else "layout",
+                  "observable": bool(b.observable), "sigma_m": _r(b.position_sigma_m)}
+    return out
 
 
 # -- the event log -------------------------------------------------------------------------------
@@ -166,7 +139,6 @@ class StateBuilder:
         cfg = gs.cfg
         self.colours = {b.sysid: hex_colour(identity_bgr(b.identity.hue_range))
                         for b in cfg.blimps}
-        self.camera_ahead_m = {b.sysid: b.envelope_length_m / 2.0 for b in cfg.blimps}
         self._fps: dict[int, tuple[int, float, float]] = {}   # frames, t, fps
 
     def hello(self) -> dict:
@@ -260,13 +232,7 @@ class StateBuilder:
         order = gs.cfg.order
         tracks = self.tracks(now)
         blimps = [self._blimp(s, now, tracks) for s in order]
-        yaw = {b["sysid"]: (b["telemetry"]["yaw_rad"] or 0.0) if b["telemetry"] else 0.0
-               for b in blimps}
-        estimated = place_formation(
-            order, swarm.leader,
-            {k: (e.distance_m, e.bearing_rad) for k, e in tracks.items()
-             if math.isfinite(e.distance_m) and math.isfinite(e.bearing_rad)},
-            yaw, self.camera_ahead_m, {s: swarm.follows(s) for s in order})
+        estimated = top_view(p.layout_at(now))
         truth = None
         if self.truth is not None:
             poses = self.truth.poll()

@@ -1,40 +1,47 @@
-"""The UI's pure parts, without a browser: the top view's placement of the formation from camera
-tracks, the ground-truth CSV follower, and the command token (commands from a browser without it
-are refused when the UI is bound off loopback).
+"""The UI's pure parts, without a browser: the top view drawn from the swarm layout, the
+ground-truth CSV follower, and the command token (commands from a browser without it are refused
+when the UI is bound off loopback).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from blimpspec.truth import parse_pose
-from groundstation.ui.state import place_formation
+from groundstation.layout import BlimpEstimate, LayoutEstimate
+from groundstation.ui.state import top_view
 from groundstation.ui.truth import TruthTail
 
 
-@pytest.mark.parametrize("tracks, yaw, want", [
-    # follower 2 heading north sees leader 1 dead ahead 1.5 m from its camera: 1.5 + 0.4 behind
-    ({(2, 1): (1.5, 0.0)}, {1: 0.0, 2: 0.0}, {2: (-1.9, 0.0)}),
-    # heading east, leader 30 deg to its right
-    ({(2, 1): (2.0, math.radians(30))}, {1: 0.0, 2: math.pi / 2},
-     {2: (-2.0 * math.cos(math.radians(120)), -0.4 - 2.0 * math.sin(math.radians(120)))}),
-    # nobody sees 2, but the leader sees it 1 m ahead: placed by the leader's track
-    ({(1, 2): (1.0, 0.0)}, {1: 0.0, 2: 1.0}, {2: (1.4, 0.0)}),
-    # a chain: 3 sees 2, 2 sees 1
-    ({(2, 1): (1.5, 0.0), (3, 2): (1.5, 0.0)}, {}, {2: (-1.9, 0.0), 3: (-3.8, 0.0)}),
-    # no track at all: only the leader is placed
-    ({}, {}, {}),
+def _blimp(s, x, y, heading, sigma, placed=True, observable=True):
+    cov = np.diag([sigma**2, sigma**2, 0.01])
+    return BlimpEstimate(s, x, y, heading, 1.2, cov, 0.01, placed, observable, sigma, 0.1)
+
+
+@pytest.mark.parametrize("blimps, want", [
+    # the leader at the centre pointing up; 2 behind it to the right, turned 30 deg right
+    ({1: _blimp(1, 0.0, 0.0, 0.0, 0.0), 2: _blimp(2, -1.5, 0.4, math.radians(30), 0.05)},
+     {1: (0.0, 0.0, 0.0, True), 2: (-1.5, 0.4, math.radians(30), True)}),
+    # placed but not observable (its heading unknown): drawn, flagged
+    ({1: _blimp(1, 0.0, 0.0, 0.0, 0.0), 2: _blimp(2, -1.5, 0.0, 0.0, 0.1, observable=False)},
+     {1: (0.0, 0.0, 0.0, True), 2: (-1.5, 0.0, 0.0, False)}),
+    # never placed, or placed too vaguely: not drawn (the page lists it as not placed)
+    ({1: _blimp(1, 0.0, 0.0, 0.0, 0.0), 2: _blimp(2, 0.0, 0.0, 0.0, 50.0, placed=False),
+      3: _blimp(3, -2.0, 1.0, 0.0, 1.5, observable=False)},
+     {1: (0.0, 0.0, 0.0, True)}),
 ])
-def test_formation_is_placed_from_the_tracks(tracks, yaw, want):
-    got = place_formation((1, 2, 3), 1, tracks, yaw, {1: 0.4, 2: 0.4, 3: 0.4},
-                          {2: 1, 3: 2})
-    assert got[1]["n"] == 0.0 and got[1]["e"] == 0.0
-    assert set(got) == {1} | set(want)
-    for s, (n, e) in want.items():
+def test_top_view_is_the_layout_in_the_leaders_frame(blimps, want):
+    got = top_view(LayoutEstimate(3.0, 1, blimps))
+    assert set(got) == set(want)
+    for s, (n, e, yaw, observable) in want.items():
         assert got[s]["n"] == pytest.approx(n, abs=1e-3)
         assert got[s]["e"] == pytest.approx(e, abs=1e-3)
+        assert got[s]["yaw"] == pytest.approx(yaw, abs=1e-3)
+        assert got[s]["observable"] is observable
+    assert top_view(None) == {}
 
 
 ROW = "pose,{t},{s},1.0,2.0,-1.5,0,0,0.5,0,0,0,0,0,0,0.1,0.2,0.3,0.4\n"

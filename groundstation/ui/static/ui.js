@@ -306,7 +306,7 @@ function drawEstimated(s) {
     const p = s.estimated[String(b.sysid)];
     if (!p) continue;
     const [x, y] = pos(p);
-    drawBlimp(ctx, x, y, p.yaw || 0, ui.hello.colours[b.sysid], String(b.sysid), b.leader, false);
+    drawBlimp(ctx, x, y, p.yaw || 0, ui.hello.colours[b.sysid], String(b.sysid), b.leader, p.observable === false);
   }
   $("unplaced").textContent = unplaced.length ? `not placed (no track): ${unplaced.join(", ")}` : "";
 }
