@@ -138,10 +138,11 @@ class _Sighting:
 
 
 class SwarmLayout:
-    """The layout estimator. State, per blimp k in `order`: p_k (north, east) and v_k in the
-    reference blimp's gyro frame, relative to the reference (the current leader: p = v = 0,
-    b = 0, zero covariance), and b_k, its gyro-yaw offset: heading h_k = yaw_k + b_k. Feed it
-    with on_telemetry / on_detections (capture times); read it with estimate(t_s)."""
+    """The layout estimator. State, per blimp k in `order`, in the reference blimp's gyro frame
+    (the current leader's; origin at its centre): p_k (north, east) relative to the reference,
+    v_k its velocity, b_k its gyro-yaw offset (heading h_k = yaw_k + b_k) and b'_k the offset's
+    drift rate. The reference's p, b and b' are zero with zero covariance. Feed it with
+    on_telemetry / on_detections (capture times); read it with estimate(t_s)."""
 
     def __init__(self, order: tuple[int, ...], leader: int, calibrations: dict[int, Calibration],
                  camera_ahead_m: dict[int, float], params: LayoutParams | None = None):

@@ -67,6 +67,44 @@ def test_starting_formation_is_what_the_switch_tests_need(swarm):
         time.sleep(0.1)
 
 
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_top_view_is_the_layout_in_the_leaders_frame(swarm, browser_page):
+    """The blimps start with different headings (scenario random, each gyro from its own zero):
+    the top view, drawn from the swarm layout, puts blimp 2 (it and the leader see each other)
+    where the room has it relative to the leader, pointing its true way relative to the
+    leader's, and holds it still while the blimps are still."""
+    def in_leader_frame(state):
+        est, truth = state["estimated"].get("2"), state["truth"]
+        if not est or not est.get("observable") or not truth:
+            return None
+        lead, it = truth["1"], truth["2"]
+        dn, de = it["n"] - lead["n"], it["e"] - lead["e"]
+        c, s = math.cos(lead["yaw"]), math.sin(lead["yaw"])
+        want = (dn * c + de * s, -dn * s + de * c, _wrap(it["yaw"] - lead["yaw"]))
+        return est, want
+
+    def matches():
+        got = in_leader_frame(swarm.state())
+        if got is None:
+            return None
+        est, (x, y, head) = got
+        ok = (math.hypot(est["n"] - x, est["e"] - y) < 0.3
+              and abs(_wrap(est["yaw"] - head)) < math.radians(10))
+        return got if ok else None
+
+    est, want = wait_until("blimp 2 placed by the layout where the room has it", matches, 30)
+    time.sleep(1.0)
+    later = swarm.state()["estimated"]["2"]
+    assert math.hypot(later["n"] - est["n"], later["e"] - est["e"]) < 0.05
+    assert abs(_wrap(later["yaw"] - est["yaw"])) < math.radians(2)
+    page = browser_page
+    wait_until("the page drawing blimp 2 (not listed as unplaced)",
+               lambda: "2 (" not in (page.text_content("#unplaced") or ""))
+
+
 def test_clicking_a_blimp_makes_it_leader(swarm, browser_page):
     page = browser_page
     assert leader_of(swarm) == 1
