@@ -486,12 +486,6 @@ class SwarmLayout:
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (k, k), ()):
             self._ekf_update(z, R, H, hx, ())
 
-    def _centre_distance(self, m: _Sighting) -> float:
-        """Observer centre to target centre from the camera's range and bearing: the same in
-        every frame, so it needs no heading."""
-        a = self.ahead[m.observer]
-        return float(np.linalg.norm(a * _dir(0.0) + m.distance_m * _dir(m.bearing_rad)))
-
     # small geometric solvers: where the filter has no linearisation point yet
 
     def _set_block(self, s: int, pos: np.ndarray, pos_cov: np.ndarray) -> None:
@@ -629,15 +623,18 @@ class SwarmLayout:
     # -- output ------------------------------------------------------------------------------
 
     def estimate(self, t_s: float, leader: int | None = None) -> LayoutEstimate:
-        """The layout predicted to t_s (the filter is not changed), in the leader's frame (the
-        reference's unless another leader is named: then the re-expressed state)."""
+        """The layout predicted to t_s, in the leader's frame. The filter is not advanced (a
+        prediction of a copy); a `leader` other than the reference re-expresses it first
+        (set_leader). Without the leader's yaw, its frame has no axes: nobody else is observable."""
         if leader is not None and leader != self.ref and leader in self.index:
             self.set_leader(leader)
         x, P = self.ekf.x.copy(), self.ekf.P.copy()
         if self.t_s is not None and t_s > self.t_s:
             F, Q = self._transition(t_s - self.t_s)
             x, P = F @ x, F @ P @ F.T + Q
-        yaw_ref = self._yaw(self.ref, t_s) or 0.0
+        yaw_ref = self._yaw(self.ref, t_s)
+        oriented = yaw_ref is not None      # without the leader's yaw, its frame's axes are not
+        yaw_ref = yaw_ref if oriented else 0.0
         R2 = _rot(-yaw_ref)
         blimps = {}
         for s in self.order:
@@ -649,8 +646,10 @@ class SwarmLayout:
             yaw_s = self._yaw(s, t_s)
             heading = wrap((yaw_s if yaw_s is not None else 0.0) + x[a + 4, 0] - yaw_ref)
             cov = J @ P @ J.T
-            if yaw_s is None:
+            if s != self.ref and (yaw_s is None or not oriented):
                 cov[2, 2] = max(cov[2, 2], UNKNOWN_SIGMA_RAD**2)
+            if s != self.ref and not oriented:
+                cov[:2, :2] += np.eye(2) * float(x[a, 0]**2 + x[a + 1, 0]**2)
             ps = float(math.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0)))
             hs = float(math.sqrt(max(cov[2, 2], 0.0)))
             height, hsig = self._height(s, t_s)
