@@ -71,6 +71,30 @@ def parse_pose(line: str) -> TruthPose | None:
         return None
 
 
+@dataclass(frozen=True)
+class TruthCollision:
+    """One `collision` row: a contact starting (each blimp of a pair reports it)."""
+    time_us: int
+    sysid: int
+    other: str                      # a surface name, or "blimp<sysid>"
+    speed_m_s: float
+
+    @property
+    def with_blimp(self) -> bool:
+        return self.other.startswith("blimp")
+
+
+def parse_collision(line: str) -> TruthCollision | None:
+    """One `collision` row -> TruthCollision; None for any other row or a malformed one."""
+    parts = line.strip().split(",")
+    if len(parts) != 5 or parts[0] != "collision":
+        return None
+    try:
+        return TruthCollision(int(parts[1]), int(parts[2]), parts[3], float(parts[4]))
+    except ValueError:
+        return None
+
+
 def parse_camera_x(line: str) -> float | None:
     """The camera mount of a `# camera_x_m=` comment line, else None."""
     m = _CAMERA.match(line)

@@ -284,6 +284,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
                 if done_at is not None and session.now_s >= done_at + SETTLE_S:
                     break
         finally:
+            if truth is not None:          # the contacts, after the poses (blimp-log metrics)
+                truth.collisions(world.collisions)
             for recorder in (tlog, truth):
                 if recorder is not None:
                     recorder.close()

@@ -54,7 +54,9 @@ def test_a_recorded_trial_writes_its_tlog_and_truth(trial):
 TLOG_AGREE = ["completed", "why_not", "switches", "acquired_s", "waypoint_s", "average_area_m2",
               "reference_area_m2", "area_rmse_m2", "area_std_m2", "distance_error_rms_m",
               "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
-              "end_goal_distance_m"]
+              "end_goal_distance_m",
+              # contacts, from the truth's collision rows and poses (docs/experiment.md)
+              "collisions", "min_centre_distance_m"]
 
 
 @pytest.mark.parametrize("key", TLOG_AGREE)

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import mavlink_dialect
-from blimpspec.truth import parse_camera_x, parse_pose
+from blimpspec.truth import parse_camera_x, parse_collision, parse_pose
 from tools.blimp_log.reader import NOT_A_TLOG, ReadReport, TlogReader
 
 MAV_COMP_ID_LOG = 155          # the estimate records' component (groundstation/app.py)
@@ -84,12 +84,14 @@ def read_steps(tlog: Path, dialect: Any = None) -> Steps:
     return Steps(leader, follows, reader.report)
 
 
-def read_truth(path: Path) -> tuple[dict[int, dict[int, tuple[float, float, float]]],
-                                    float | None]:
-    """blimp-sitl's truth CSV: {time_us: {sysid: (north, east, yaw)}} from its `pose` rows, and
-    the camera mount from a `# camera_x_m=` line (None when the file has none)."""
-    poses: dict[int, dict[int, tuple[float, float, float]]] = {}
+def read_truth(path: Path) -> tuple[dict[int, dict[int, tuple[float, float, float, float]]],
+                                    float | None, int]:
+    """blimp-sitl's truth CSV: {time_us: {sysid: (north, east, yaw, height)}} from its `pose`
+    rows, the camera mount from a `# camera_x_m=` line (None when the file has none), and the
+    contact starts between blimps (its `collision` rows; each blimp of a pair writes one)."""
+    poses: dict[int, dict[int, tuple[float, float, float, float]]] = {}
     camera_x = None
+    blimp_rows = 0
     with open(path, encoding="ascii", errors="replace") as f:
         for line in f:
             if line.startswith("#"):
@@ -99,8 +101,12 @@ def read_truth(path: Path) -> tuple[dict[int, dict[int, tuple[float, float, floa
             pose = parse_pose(line)
             if pose is not None:
                 poses.setdefault(pose.time_us, {})[pose.sysid] = (pose.north_m, pose.east_m,
-                                                                  pose.yaw_rad)
-    return poses, camera_x
+                                                                  pose.yaw_rad, pose.height_m)
+                continue
+            hit = parse_collision(line)
+            if hit is not None and hit.with_blimp:
+                blimp_rows += 1
+    return poses, camera_x, blimp_rows // 2
 
 
 def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None):
@@ -109,7 +115,7 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
     records' time_boot_ms, in ms), so they are the runner's sample times exactly."""
     import numpy as np
 
-    _, metrics, _ = _experiment()
+    experiment, metrics, _ = _experiment()
     steps = read_steps(tlog)
     if steps.report.damage == NOT_A_TLOG:
         raise MetricsUnavailable(f"{steps.report.damage_text()}: neither a trial .tlog nor a "
@@ -125,7 +131,7 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
             f"no ground truth: {truth} not found (the metrics are defined on the true "
             "positions; `blimp-sitl experiment --tlog` writes <name>.truth.csv beside the "
             "tlog; or give it with --truth)")
-    poses, cam_x = read_truth(truth)
+    poses, cam_x, contact_starts = read_truth(truth)
     if camera_x_m is not None:
         cam_x = camera_x_m
     if cam_x is None:
@@ -144,7 +150,7 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
             "writes it")
     times_us = [at_ms[ms] for ms in sorted(steps.leader)]
     order = tuple(sorted(poses[times_us[0]]))
-    t, pos, leader, follows, valid, true_d = [], [], [], [], [], []
+    t, pos, leader, follows, valid, true_d, heights = [], [], [], [], [], [], []
     for ms, t_us in zip(sorted(steps.leader), times_us, strict=True):
         at = poses[t_us]
         if tuple(sorted(at)) != order:
@@ -160,6 +166,7 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
                                      "metrics follow the blimp leading at each step)")
         t.append(t_us * 1e-6)
         pos.append([at[s][:2] for s in order])
+        heights.append([at[s][3] for s in order])
         leader.append(steps.leader[ms])
         f_row, v_row, d_row = [], [], []
         for s in order:
@@ -177,7 +184,10 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
         true_d.append(d_row)
     traj = metrics.Trajectory(np.array(t), np.array(pos), np.array(leader), np.array(follows),
                               np.array(valid, dtype=bool), np.array(true_d), order)
-    return traj, steps.report
+    contacts = {"collisions": contact_starts,
+                "min_centre_distance_m": experiment.min_centre_distance_m(np.array(heights),
+                                                                          traj.pos_m)}
+    return traj, steps.report, contacts
 
 
 # ---- scoring ------------------------------------------------------------------------------------
@@ -206,16 +216,18 @@ def trial_metrics(path: Path, course_json: Path | None = None,
             truth = beside(path, ".truth.csv")
             if not truth.exists() and path.with_name("truth.csv").exists():
                 truth = path.with_name("truth.csv")
-        traj, report = trajectory_from_log(path, truth)
+        traj, report, contacts = trajectory_from_log(path, truth)
         _, trial = _course(path, course_json)
         source = f"tlog + {truth.name}"
     d_setpoint_m = config.sitl_config(len(traj.order)).formation.d_setpoint_m
     arrive = (trial.get("variant") or {}).get("arrive_radius_m", metrics.ARRIVE_RADIUS_M)
     m = metrics.evaluate(traj, [tuple(w) for w in trial["waypoints_ne"]], d_setpoint_m,
                          arrive_radius_m=arrive)
-    return ({"trial": trial.get("name", path.stem), "source": source,
-             "samples": int(len(traj.t_s)), "d_setpoint_m": d_setpoint_m, **m.as_dict()},
-            report)
+    out = {"trial": trial.get("name", path.stem), "source": source,
+           "samples": int(len(traj.t_s)), "d_setpoint_m": d_setpoint_m, **m.as_dict()}
+    if report is not None:              # the ground truth has the contacts (a CSV has not)
+        out.update(contacts)
+    return out, report
 
 
 def format_text(m: dict) -> str:
