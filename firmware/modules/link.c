@@ -21,6 +21,14 @@
 /* Every signed sender (ground station, and each peer blimp heard on a shared radio) takes a stream
  * slot; when they are full a new stream, such as the ground station after our reboot, is refused. */
 #define MAVLINK_MAX_SIGNING_STREAMS 32
+/* The library's SHA-256 hook: its signing and its signature check hash with lib/sha256 (unrolled,
+ * about 2.5x fewer instructions per block than the library's own loop; docs/firmware.md). */
+#include "lib/sha256.h"
+#define HAVE_MAVLINK_SHA256
+typedef sha256_ctx_t mavlink_sha256_ctx;
+static inline void mavlink_sha256_init(mavlink_sha256_ctx *m) { sha256_init(m); }
+static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, uint32_t len) { sha256_update(m, v, len); }
+static inline void mavlink_sha256_final_48(mavlink_sha256_ctx *m, uint8_t result[6]) { sha256_final(m, result, 6); }
 #include <blimp/mavlink.h>
 
 _Static_assert(LINK_SEVERITY_EMERGENCY == MAV_SEVERITY_EMERGENCY && LINK_SEVERITY_DEBUG == MAV_SEVERITY_DEBUG &&

@@ -1,0 +1,21 @@
+/* SHA-256 (FIPS 180-4 section 6.2), for MAVLink 2 signing (DESIGN.md contract 6): the standard
+ * structure of the compact implementations (Linux lib/crypto/sha256.c, Gladman's): the whole message
+ * schedule W[0..63] computed first (section 6.2.2 step 1), then the 64 rounds unrolled eight at a
+ * time, so no variable is shuffled between rounds. The link plugs it into the generated MAVLink
+ * library through the library's HAVE_MAVLINK_SHA256 hook (mavlink_sha256.h). */
+#pragma once
+#include <stddef.h>
+#include <stdint.h>
+
+typedef struct {
+    uint32_t h[8];        /* chaining state H(i) */
+    uint8_t block[64];    /* bytes not yet compressed */
+    uint64_t len;         /* [bytes] hashed so far */
+} sha256_ctx_t;
+
+void sha256_init(sha256_ctx_t *c);
+void sha256_update(sha256_ctx_t *c, const void *data, size_t len);
+/* Padding and length (section 5.1.1), then the first n <= 32 bytes of the digest. */
+void sha256_final(sha256_ctx_t *c, uint8_t *out, size_t n);
+/* One compression: h = H(h, block) (section 6.2.2). */
+void sha256_compress(uint32_t h[8], const uint8_t block[64]);
