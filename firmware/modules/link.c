@@ -21,13 +21,30 @@
 /* Every signed sender (ground station, and each peer blimp heard on a shared radio) takes a stream
  * slot; when they are full a new stream, such as the ground station after our reboot, is refused. */
 #define MAVLINK_MAX_SIGNING_STREAMS 32
-/* The library's SHA-256 hook: its signing and its signature check hash with lib/sha256 (unrolled,
- * about 2.5x fewer instructions per block than the library's own loop; docs/firmware.md). */
+/* The library's SHA-256 hook (mavlink_sha256.h: HAVE_MAVLINK_SHA256): its signing and its signature
+ * check hash with lib/sha256 (docs/firmware.md "Signing cost"). Both start every hash with the 32-byte
+ * key, so the first eight rounds, which depend on the key alone, are kept for the key last seen. */
+#include "lib/crc16.h"
+#define HAVE_CRC_ACCUMULATE /* checksum.h's hook: its CRC, by table (lib/crc16.h) */
+static inline void crc_accumulate(uint8_t data, uint16_t *crcAccum) { *crcAccum = crc16_mcrf4xx_step(*crcAccum, data); }
 #include "lib/sha256.h"
 #define HAVE_MAVLINK_SHA256
 typedef sha256_ctx_t mavlink_sha256_ctx;
+static sha256_prefix32_t key_rounds;
+static bool key_rounds_valid;
 static inline void mavlink_sha256_init(mavlink_sha256_ctx *m) { sha256_init(m); }
-static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, uint32_t len) { sha256_update(m, v, len); }
+static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, uint32_t len)
+{
+    if (m->len == 0 && len == 32u) { /* the key (any 32-byte start is hashed the same way) */
+        if (!key_rounds_valid || memcmp(key_rounds.bytes, v, 32) != 0) {
+            sha256_prefix32(&key_rounds, (const uint8_t *)v);
+            key_rounds_valid = true;
+        }
+        sha256_init_prefix32(m, &key_rounds);
+        return;
+    }
+    sha256_update(m, v, len);
+}
 static inline void mavlink_sha256_final_48(mavlink_sha256_ctx *m, uint8_t result[6]) { sha256_final(m, result, 6); }
 #include <blimp/mavlink.h>
 
@@ -625,9 +642,9 @@ static void receive(uint8_t port)
         if (n == 0) break;
         budget -= n;
         for (size_t k = 0; k < n; k++) {
-            mavlink_status_t st;
             L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
-            uint8_t r = mavlink_frame_char(chan, buf[k], &rx_msg, &st);
+            uint8_t r = mavlink_frame_char_buffer(mavlink_get_channel_buffer(chan), mavlink_get_channel_status(chan),
+                                                  buf[k], &rx_msg, NULL); /* no status copy per byte */
             if (r == MAVLINK_FRAMING_INCOMPLETE) continue;
             if (r == MAVLINK_FRAMING_BAD_CRC) {
                 L.stats.rx_bad_crc++;
