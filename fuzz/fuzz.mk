@@ -8,14 +8,25 @@ FUZZ_DIR := fuzz
 FUZZ_BUILD := $(BUILD)/fuzz
 FUZZ_CC := clang
 FUZZ_SAN := -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
-FUZZ_CFLAGS := $(FW_WARN) -O1 -g $(FUZZ_SAN) -fsanitize=fuzzer-no-link $(FW_INCLUDES) -I$(FUZZ_DIR)
+FUZZ_CFLAGS_NOCOV := $(FW_WARN) -O1 -g $(FUZZ_SAN) $(FW_INCLUDES) -I$(FUZZ_DIR)
+FUZZ_CFLAGS := $(FUZZ_CFLAGS_NOCOV) -fsanitize=fuzzer-no-link \
+               -fsanitize-coverage-ignorelist=$(FUZZ_DIR)/coverage_ignore.txt
 FUZZ_FW_OBJS := $(patsubst %.c,$(FUZZ_BUILD)/obj/%.o,$(FW_HOST_SRCS))
 FUZZ_COMMON := $(FUZZ_BUILD)/obj/fuzz/fw_harness.o
 FUZZ_TARGETS := $(FUZZ_BUILD)/link_raw $(FUZZ_BUILD)/link_frames $(FUZZ_BUILD)/link_keyed
 
-$(FUZZ_BUILD)/obj/%.o: %.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h $(DIALECT_STAMP) $(FW_GENERATED)
+$(FUZZ_BUILD)/obj/%.o: %.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h $(FUZZ_DIR)/coverage_ignore.txt $(DIALECT_STAMP) \
+                       $(FW_GENERATED) $(FUZZ_DIR)/fuzz.mk
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -c -o $@ $<
+
+# Under ASan + UBSan but without coverage feedback: the pure algorithms of firmware/lib (SHA-256,
+# CRC, filters, mixer: tested on their own, their loop counters would only feed the fuzzer noise)
+# and the harness's own checks. Coverage stays on the link, the other modules, and the MAVLink
+# library they include (docs/fuzzing.md "Throughput").
+FUZZ_NOCOV_OBJS := $(patsubst %.c,$(FUZZ_BUILD)/obj/%.o,$(wildcard $(FW_DIR)/lib/*.c)) $(FUZZ_COMMON) \
+                   $(patsubst $(FUZZ_BUILD)/%,$(FUZZ_BUILD)/obj/fuzz/%.o,$(FUZZ_TARGETS))
+$(FUZZ_NOCOV_OBJS): FUZZ_CFLAGS := $(FUZZ_CFLAGS_NOCOV)
 
 $(FUZZ_BUILD)/obj/fuzz/link_keyed.o: $(FUZZ_DIR)/link_frames.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h \
                                      $(DIALECT_STAMP) $(FW_GENERATED)

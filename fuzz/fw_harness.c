@@ -23,6 +23,7 @@ static struct {
     mavlink_message_t out_msg[HAL_SERIAL_PORTS];
     mavlink_status_t out_status[HAL_SERIAL_PORTS];
     uint32_t tx_dropped;
+    uint32_t params_gen;     /* the parameter generation last checked */
 } H;
 
 _Noreturn void fuzz_fail(const char *fmt, ...)
@@ -37,6 +38,8 @@ _Noreturn void fuzz_fail(const char *fmt, ...)
 }
 
 uint64_t fuzz_now_us(void) { return H.now_us; }
+
+static void check_params(void);
 
 static void quiet_sensors(void)
 {
@@ -54,6 +57,8 @@ void fuzz_boot(void)
     host_set_time_us(0);
     quiet_sensors();
     fw_init(0);
+    H.params_gen = params_generation();
+    check_params();
 }
 
 void fuzz_inject(uint8_t port, const uint8_t *data, size_t len)
@@ -124,6 +129,13 @@ void fuzz_step(uint64_t dt_us)
     quiet_sensors();
     fw_step(H.now_us);
     check_output();
-    check_params();
+    /* Every write to the parameter values (defaults, load, param_try_set) bumps the generation, so
+     * the table is checked whenever it may have changed; fuzz_end checks it once more regardless. */
+    if (params_generation() != H.params_gen) {
+        H.params_gen = params_generation();
+        check_params();
+    }
     check_rotors();
 }
+
+void fuzz_end(void) { check_params(); }

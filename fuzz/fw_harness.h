@@ -17,6 +17,8 @@ void fuzz_inject(uint8_t port, const uint8_t *data, size_t len);
 /* Advance the clock by dt_us, run one main-loop iteration, drain and check what the blimp sent, and
  * check the invariants. */
 void fuzz_step(uint64_t dt_us);
+/* The end of an input: the checks that fuzz_step makes only when something changed, made again. */
+void fuzz_end(void);
 uint64_t fuzz_now_us(void);
 /* Abort with a message naming the broken property (libFuzzer then saves the input). */
 _Noreturn void fuzz_fail(const char *fmt, ...) __attribute__((format(printf, 1, 2)));

@@ -316,6 +316,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         }
     }
     fuzz_step(2000000u); /* the parameter save and the timeouts are due */
+    fuzz_end();
     return 0;
 }
 

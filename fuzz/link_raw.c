@@ -28,5 +28,6 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     for (int k = 0; k < 3; k++) fuzz_step(FUZZ_DT_US);
     fuzz_step(2000000u); /* the parameter save and the setpoint timeout are due */
     fuzz_step(6000000u); /* and the link-loss failsafe */
+    fuzz_end();
     return 0;
 }

@@ -98,6 +98,7 @@ def test_keyed_link_refuses(blimp, gs, dialect, case, key, what, counter):
     # armed by the operator first, so that a refused setpoint is visible in BLIMP_STATE
     blimp.send(signed(blimp, gs, arm_cmd(dialect, 1.0)) if what != "arm" else b"", steps=2)
     before = state(blimp)
+    tel_state_hz = blimp.lib.param_get(blimp.param_id("TEL_STATE_HZ"))
     stats0 = blimp.stats()
     reboots = blimp.lib.host_reboot_requests()
     attacker = lb.gcs(dialect, key, timestamp=lb.TS_2026 + blimp.now_us // 10 + 1000)
@@ -108,7 +109,7 @@ def test_keyed_link_refuses(blimp, gs, dialect, case, key, what, counter):
     assert getattr(blimp.stats(), counter) == getattr(stats0, counter) + 1
     assert lb.of_type(msgs, "COMMAND_ACK") == [] and lb.of_type(msgs, "PARAM_VALUE") == []
     assert after.armed == before.armed and after.mode == dialect.BLIMP_SETPOINT_MODE_HOLD
-    assert blimp.lib.param_get(blimp.param_id("TEL_STATE_HZ")) == 20.0
+    assert blimp.lib.param_get(blimp.param_id("TEL_STATE_HZ")) == tel_state_hz != 2.0
     assert blimp.lib.host_reboot_requests() == reboots
     if what == "setpoint":
         assert after.setpoints_rejected == before.setpoints_rejected + 1
