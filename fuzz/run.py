@@ -35,6 +35,7 @@ class Result:
     harness: str
     execs: int = 0
     cov: int = 0
+    features: int = 0  # libFuzzer's "ft": coverage features (edges, counters, comparisons)
     corpus: int = 0
     seconds: float = 0.0
     regressions: int = 0
@@ -46,7 +47,7 @@ class Result:
     def line(self) -> str:
         rate = self.execs / self.seconds if self.seconds else 0.0
         return (f"fuzz {self.harness}: {self.execs} executions in {self.seconds:.0f} s "
-                f"({rate:.0f}/s), coverage {self.cov}, corpus {self.corpus}, "
+                f"({rate:.0f}/s), coverage {self.cov}, features {self.features}, corpus {self.corpus}, "
                 f"{self.regressions} regression inputs, crashes {len(self.crashes)}")
 
 
@@ -105,7 +106,7 @@ def fuzz(harness: str, seconds: float | None = None, runs: int | None = None,
         log.append(line)
         m = _STATUS.match(line)
         if m:
-            res.execs, res.cov, res.corpus = int(m[1]), int(m[2]), int(m[4])
+            res.execs, res.cov, res.features, res.corpus = int(m[1]), int(m[2]), int(m[3]), int(m[4])
         s = _STAT.match(line)
         if s and s[1] == "number_of_executed_units":
             res.execs = int(s[2])

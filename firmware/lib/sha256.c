@@ -27,12 +27,12 @@ static inline uint32_t ror(uint32_t x, unsigned n) { return (x >> n) | (x << (32
 #define SSIG0(x) (ror(ror((x), 11) ^ (x), 7) ^ ((x) >> 3))
 #define SSIG1(x) (ror(ror((x), 2) ^ (x), 17) ^ ((x) >> 10))
 
-/* One round t (section 6.2.2 step 3), the eight working variables named by their position; kw[t] is
- * K[t] + W[t]. Maj(a,b,c) = b ^ ((a ^ b) & (b ^ c)), and this round's a ^ b is the next round's b ^ c
- * (OpenSSL's trick): ab is computed here, bc was computed by the previous round. */
+/* One round t (section 6.2.2 step 3), the eight working variables named by their position.
+ * Maj(a,b,c) = b ^ ((a ^ b) & (b ^ c)), and this round's a ^ b is the next round's b ^ c (OpenSSL's
+ * trick): ab is computed here, bc was computed by the previous round. */
 #define ROUND(a, b, c, d, e, f, g, h, t, ab, bc)                          \
     do {                                                                  \
-        uint32_t t1 = (h) + BSIG1(e) + CH((e), (f), (g)) + kw[t];         \
+        uint32_t t1 = (h) + BSIG1(e) + CH((e), (f), (g)) + K[t] + w[t];   \
         (ab) = (a) ^ (b);                                                 \
         (d) += t1;                                                        \
         (h) = t1 + BSIG0(a) + ((b) ^ ((ab) & (bc)));                      \
@@ -51,13 +51,15 @@ static inline void store_be32(uint8_t *p, uint32_t v)
     p[3] = (uint8_t)v;
 }
 
-/* Rounds t0..63 of one block from the working variables v (H itself when t0 = 0), then H += them. */
-static void compress_from(uint32_t h[8], const uint32_t v[8], const uint8_t block[64], int t0)
+/* Rounds t0..63 of one block from the working variables v (H itself when t0 = 0), then H += them.
+ * head: the block's first eight words when already known (a prefix), else NULL. */
+static void compress_from(uint32_t h[8], const uint32_t v[8], const uint32_t *head, const uint8_t block[64],
+                          int t0)
 {
-    uint32_t w[64], kw[64];
-    for (int t = 0; t < 16; t++) w[t] = load_be32(block + 4 * t);
+    uint32_t w[64];
+    for (int t = 0; t < 8; t++) w[t] = head ? head[t] : load_be32(block + 4 * t);
+    for (int t = 8; t < 16; t++) w[t] = load_be32(block + 4 * t);
     for (int t = 16; t < 64; t++) w[t] = SSIG1(w[t - 2]) + w[t - 7] + SSIG0(w[t - 15]) + w[t - 16];
-    for (int t = t0; t < 64; t++) kw[t] = K[t] + w[t];
     uint32_t a = v[0], b = v[1], c = v[2], d = v[3], e = v[4], f = v[5], g = v[6], hh = v[7];
     uint32_t x, y = b ^ c;
     for (int t = t0; t < 64; t += 8) {
@@ -80,7 +82,7 @@ static void compress_from(uint32_t h[8], const uint32_t v[8], const uint8_t bloc
     h[7] += hh;
 }
 
-void sha256_compress(uint32_t h[8], const uint8_t block[64]) { compress_from(h, h, block, 0); }
+void sha256_compress(uint32_t h[8], const uint8_t block[64]) { compress_from(h, h, NULL, block, 0); }
 
 static const uint32_t H0[8] = {0x6a09e667u, 0xbb67ae85u, 0x3c6ef372u, 0xa54ff53au,
                                0x510e527fu, 0x9b05688cu, 0x1f83d9abu, 0x5be0cd19u}; /* section 5.3.3 */
@@ -88,8 +90,8 @@ static const uint32_t H0[8] = {0x6a09e667u, 0xbb67ae85u, 0x3c6ef372u, 0xa54ff53a
 void sha256_prefix32(sha256_prefix32_t *p, const uint8_t prefix[32])
 {
     memcpy(p->bytes, prefix, 32);
-    uint32_t kw[8];
-    for (int t = 0; t < 8; t++) kw[t] = K[t] + load_be32(prefix + 4 * t);
+    uint32_t *w = p->w;
+    for (int t = 0; t < 8; t++) w[t] = load_be32(prefix + 4 * t);
     uint32_t a = H0[0], b = H0[1], c = H0[2], d = H0[3], e = H0[4], f = H0[5], g = H0[6], hh = H0[7];
     uint32_t x, y = b ^ c;
     ROUND(a, b, c, d, e, f, g, hh, 0, x, y);
@@ -107,8 +109,7 @@ void sha256_prefix32(sha256_prefix32_t *p, const uint8_t prefix[32])
 void sha256_init_prefix32(sha256_ctx_t *c, const sha256_prefix32_t *p)
 {
     memcpy(c->h, H0, sizeof H0);
-    memcpy(c->block, p->bytes, 32);
-    c->len = 32;
+    c->len = 32; /* block[0..31] stay unwritten: the first compression takes p->w instead */
     c->prefix = p;
 }
 
@@ -122,7 +123,7 @@ void sha256_init(sha256_ctx_t *c)
 /* The first block: from round 8 when it starts with a prefix whose rounds 0-7 are precomputed. */
 static void compress_block(sha256_ctx_t *c, const uint8_t block[64])
 {
-    if (c->prefix) compress_from(c->h, c->prefix->v, block, 8); /* block starts with the prefix's bytes */
+    if (c->prefix) compress_from(c->h, c->prefix->v, c->prefix->w, block, 8); /* block = prefix + ... */
     else sha256_compress(c->h, block);
     c->prefix = NULL;
 }
@@ -158,7 +159,5 @@ void sha256_final(sha256_ctx_t *c, uint8_t *out, size_t n)
     store_be32(c->block + 56, (uint32_t)(bits >> 32));
     store_be32(c->block + 60, (uint32_t)bits);
     compress_block(c, c->block);
-    uint8_t digest[32];
-    for (int k = 0; k < 8; k++) store_be32(digest + 4 * k, c->h[k]);
-    memcpy(out, digest, n < sizeof digest ? n : sizeof digest);
+    for (size_t k = 0; k < n && k < 32u; k++) out[k] = (uint8_t)(c->h[k / 4u] >> (24u - 8u * (k % 4u)));
 }

@@ -11,6 +11,7 @@
  * the first block, which depend on it alone, done once: a message hashed after it skips them. */
 typedef struct {
     uint8_t bytes[32];
+    uint32_t w[8];        /* the same as big-endian words W0..W7 */
     uint32_t v[8];        /* working variables a..h after round 7 of the first block */
 } sha256_prefix32_t;
 

@@ -64,6 +64,7 @@ _Static_assert((int)VEHICLE_MODE_FOLLOWER == (int)BLIMP_SETPOINT_MODE_FOLLOWER, 
 #define LINK_RX_BUDGET 1024u                   /* bytes handled per port per iteration */
 #define LINK_PARAM_SAVE_DELAY_US 1000000u      /* save parameters this long after the last change */
 #define LINK_SAVE_RETRY_US 5000000u            /* after a failed save */
+#define LINK_SIGNING_RETRY_US 1000000u         /* after a failed save of the signing timestamp */
 #define LINK_REBOOT_DELAY_US 100000u           /* lets the COMMAND_ACK leave before rebooting */
 #define LINK_REFUSAL_TEXT_US 1000000u          /* at most one STATUSTEXT per second for refusals */
 #define LINK_PORT_IDLE_US 5000000u             /* telemetry streams on the wired port only while it hears
@@ -119,6 +120,7 @@ static struct {
     uint64_t ts_base;                /* signing clock = ts_base + now_us / 10 */
     uint64_t ts_floor;               /* signed frames at or below are replays: stored at boot + margin/2 */
     uint64_t ts_stored;
+    uint64_t signing_retry_us;       /* after a failed save of the signing slot */
     bool reboot_pending;
     uint64_t reboot_at_us;
     uint64_t refusal_text_us;
@@ -129,7 +131,6 @@ static struct {
     link_stats_t stats;
 } L;
 
-static mavlink_message_t rx_msg; /* the frame being handled (static: 300 bytes off the stack) */
 
 /* ---- sending ---- */
 
@@ -386,7 +387,9 @@ static void signing_clock_sync(void)
 static void signing_tick(void)
 {
     signing_clock_sync();
-    if (L.keyed && !L.locked && L.signing.timestamp > L.ts_stored + LINK_TS_MARGIN / 2u) (void)save_signing();
+    if (L.keyed && !L.locked && L.signing.timestamp > L.ts_stored + LINK_TS_MARGIN / 2u &&
+        (int64_t)(L.now_us - L.signing_retry_us) >= 0 && !save_signing())
+        L.signing_retry_us = L.now_us + LINK_SIGNING_RETRY_US; /* not an erase attempt every iteration */
 }
 
 static uint64_t frame_timestamp(const mavlink_message_t *msg)
@@ -636,6 +639,8 @@ static void receive(uint8_t port)
 {
     uint8_t buf[64];
     uint8_t chan = link_chan(port);
+    /* the frame being handled: the library's parse buffer itself (no copy of it per frame) */
+    mavlink_message_t *rx = mavlink_get_channel_buffer(chan);
     size_t budget = LINK_RX_BUDGET;
     while (budget > 0) {
         size_t n = hal_serial_read(port, buf, budget < sizeof buf ? budget : sizeof buf);
@@ -643,8 +648,7 @@ static void receive(uint8_t port)
         budget -= n;
         for (size_t k = 0; k < n; k++) {
             L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
-            uint8_t r = mavlink_frame_char_buffer(mavlink_get_channel_buffer(chan), mavlink_get_channel_status(chan),
-                                                  buf[k], &rx_msg, NULL); /* no status copy per byte */
+            uint8_t r = mavlink_frame_char_buffer(rx, mavlink_get_channel_status(chan), buf[k], NULL, NULL);
             if (r == MAVLINK_FRAMING_INCOMPLETE) continue;
             if (r == MAVLINK_FRAMING_BAD_CRC) {
                 L.stats.rx_bad_crc++;
@@ -655,18 +659,18 @@ static void receive(uint8_t port)
             L.heard_us[port] = L.now_us;
             uint8_t sig = (uint8_t)L.signing.last_status;
             if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
-                rejected(port, &rx_msg, sig);
+                rejected(port, rx, sig);
                 continue;
             }
-            bool verified = L.keyed && (rx_msg.incompat_flags & MAVLINK_IFLAG_SIGNED) && sig == MAVLINK_SIGNING_STATUS_OK;
-            if (verified && frame_timestamp(&rx_msg) <= L.ts_floor) {
+            bool verified = L.keyed && (rx->incompat_flags & MAVLINK_IFLAG_SIGNED) && sig == MAVLINK_SIGNING_STATUS_OK;
+            if (verified && frame_timestamp(rx) <= L.ts_floor) {
                 /* Signed before our last boot: a replay the library's fresh stream table cannot see. */
-                rejected(port, &rx_msg, MAVLINK_SIGNING_STATUS_REPLAY);
+                rejected(port, rx, MAVLINK_SIGNING_STATUS_REPLAY);
                 continue;
             }
             L.stats.rx_packets++;
             L.drop_window_rx++;
-            handle(port, &rx_msg, !L.keyed || (verified && !L.locked));
+            handle(port, rx, !L.keyed || (verified && !L.locked));
         }
     }
 }
