@@ -386,6 +386,7 @@ static void signing_clock_sync(void)
 /* ... and the stored timestamp stays within half a margin of the one in use. */
 static void signing_tick(void)
 {
+    if (!L.keyed) return; /* nothing signs or checks; SETUP_SIGNING syncs the clock itself */
     signing_clock_sync();
     if (L.keyed && !L.locked && L.signing.timestamp > L.ts_stored + LINK_TS_MARGIN / 2u &&
         (int64_t)(L.now_us - L.signing_retry_us) >= 0 && !save_signing())
@@ -642,14 +643,16 @@ static void receive(uint8_t port)
     /* the frame being handled: the library's parse buffer itself (no copy of it per frame) */
     mavlink_message_t *rx = mavlink_get_channel_buffer(chan);
     size_t budget = LINK_RX_BUDGET;
+    L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
     while (budget > 0) {
         size_t n = hal_serial_read(port, buf, budget < sizeof buf ? budget : sizeof buf);
         if (n == 0) break;
         budget -= n;
         for (size_t k = 0; k < n; k++) {
-            L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
             uint8_t r = mavlink_frame_char_buffer(rx, mavlink_get_channel_status(chan), buf[k], NULL, NULL);
             if (r == MAVLINK_FRAMING_INCOMPLETE) continue;
+            uint8_t sig = (uint8_t)L.signing.last_status; /* set by the library's check of this frame */
+            L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE; /* (only that check writes it) */
             if (r == MAVLINK_FRAMING_BAD_CRC) {
                 L.stats.rx_bad_crc++;
                 L.drop_window_bad++;
@@ -657,7 +660,6 @@ static void receive(uint8_t port)
             }
             L.heard[port] = true;
             L.heard_us[port] = L.now_us;
-            uint8_t sig = (uint8_t)L.signing.last_status;
             if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
                 rejected(port, rx, sig);
                 continue;

@@ -60,6 +60,7 @@ static size_t fifo_push(host_fifo_t *f, const uint8_t *buf, size_t len)
 
 static size_t fifo_pop(host_fifo_t *f, uint8_t *buf, size_t max)
 {
+    if (f->len == 0) return 0; /* the common case: every port is polled every iteration */
     size_t n = max < f->len ? max : f->len;
     memcpy(buf, f->buf, n);
     memmove(f->buf, f->buf + n, f->len - n);
