@@ -2,7 +2,8 @@
 with one BLIMP_SETPOINT arriving and handled every iteration), counted by valgrind's callgrind on
 the host build (-O2, the host flags of firmware/firmware.mk): repeatable whatever the machine load.
 Unkeyed, and keyed (signed setpoint in, signed telemetry out: DESIGN.md contract 6).
-Budget (firmware-core issue): <= 20,000. Prints one line."""
+Budget (firmware-core issue): <= 20,000; bars of issue 18: <= 5,000 unkeyed, <= 10,000 keyed.
+Prints one line."""
 
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ REPO = Path(__file__).resolve().parent.parent
 N = 2000
 WARMUP = 300          # iterations the driver runs before arming, also counted
 BUDGET = 20_000
+BAR_UNKEYED = 5_000   # issue 18
+BAR_KEYED = 10_000
 
 
 def sources() -> list[str]:
@@ -53,11 +56,12 @@ def main() -> int:
     plain = per_iteration(exe, "unsigned")
     keyed = per_iteration(exe, "signed")
 
-    def verdict(x: float) -> str:
-        return "within" if x <= BUDGET else "OVER"
+    def verdict(x: float, bar: int) -> str:
+        return f"{'within' if x <= bar else 'OVER'} bar {bar:,}"
     print(f"firmware_loop: {plain:,.0f} instructions per main-loop iteration unkeyed "
-          f"({verdict(plain)} budget {BUDGET:,}), {keyed:,.0f} keyed ({verdict(keyed)}: signed "
-          f"setpoint in, signed telemetry out) (callgrind, host -O2, {N + WARMUP} iterations)")
+          f"({verdict(plain, BAR_UNKEYED)}), {keyed:,.0f} keyed ({verdict(keyed, BAR_KEYED)}: signed "
+          f"setpoint in, signed telemetry out; budget {BUDGET:,}) (callgrind, host -O2, "
+          f"{N + WARMUP} iterations)")
     return 0
 
 
