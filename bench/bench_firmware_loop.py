@@ -59,8 +59,8 @@ def main() -> int:
     def verdict(x: float, bar: int) -> str:
         return f"{'within' if x <= bar else 'OVER'} bar {bar:,}"
     print(f"firmware_loop: {plain:,.0f} instructions per main-loop iteration unkeyed "
-          f"({verdict(plain, BAR_UNKEYED)}), {keyed:,.0f} keyed ({verdict(keyed, BAR_KEYED)}: signed "
-          f"setpoint in, signed telemetry out; budget {BUDGET:,}) (callgrind, host -O2, "
+          f"({verdict(plain, BAR_UNKEYED)}), {keyed:,.0f} keyed ({verdict(keyed, BAR_KEYED)}: "
+          f"signed setpoint in, signed telemetry out; budget {BUDGET:,}) (callgrind, host -O2, "
           f"{N + WARMUP} iterations)")
     return 0
 

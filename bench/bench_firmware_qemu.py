@@ -88,7 +88,8 @@ def main() -> int:
         # keyed over the wired port (DESIGN.md contract 6), then the radio's setpoints signed
         q.send(q.dialect.MAVLink_setup_signing_message(target, 1, list(KEY), TS_2026), 1)
         # (QEMU does not program flash, so the image says "key NOT saved"; the key is in force)
-        ok = q.wait_for("STATUSTEXT", 1, timeout_s=5, pred=lambda m: m.text.startswith("signing: key"))
+        ok = q.wait_for("STATUSTEXT", 1, timeout_s=5,
+                        pred=lambda m: m.text.startswith("signing: key"))
         sig = q.mavs[0].signing
         q.mavs[0].robust_parsing = True   # unsigned frames sent before the key count as bad data
         sig.secret_key, sig.link_id, sig.sign_outgoing = KEY, 0, True

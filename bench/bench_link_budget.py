@@ -3,10 +3,10 @@ blimps sharing one 57600-baud SiK radio net (about 5.76 kB/s of payload each way
 firmware (build/firmware/host/libblimpfw.so, default parameters of firmware/params.toml), keyed over
 the wire, runs its 100 Hz loop for 60 simulated seconds while a ground station (pymavlink, our
 dialect, signing every frame) sends what blimp-gs sends each blimp (groundstation/app.py
-_control_task): BLIMP_SETPOINT at the formation's control rate (20 Hz), BLIMP_SWARM_ROLE every 0.5 s,
-HEARTBEAT, TIMESYNC and the ping (COMMAND_LONG REQUEST_MESSAGE) every second. Downlink: every byte
-the firmware writes to its radio port (telemetry streams, heartbeats, the ping's answers). The three
-blimps are identical, so the air carries three times one blimp's bytes.
+_control_task): BLIMP_SETPOINT at the formation's control rate (20 Hz), BLIMP_SWARM_ROLE every
+0.5 s, HEARTBEAT, TIMESYNC and the ping (COMMAND_LONG REQUEST_MESSAGE) every second. Downlink:
+every byte the firmware writes to its radio port (telemetry streams, heartbeats, the ping's
+answers). The three blimps are identical, so the air carries three times one blimp's bytes.
 Bar: each direction's total <= 70 % of the radio's payload rate (>= 30 % headroom); the uplink is
 judged twice, on what the issue names (setpoints at 20 Hz and the heartbeat) and on everything
 blimp-gs sends. Prints one line (the uplink by message on stderr)."""
@@ -67,7 +67,7 @@ def main() -> int:
     period_us = round(1e6 / rate_hz)
     steps = round((WARMUP_S + SECONDS) * 1e6 / DT_US)
     seq = 0
-    for k in range(steps):
+    for _ in range(steps):
         now_us += DT_US
         measuring = now_us > WARMUP_S * 1e6
         frames = []

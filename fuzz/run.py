@@ -22,6 +22,7 @@ BUILD = REPO / "build" / "fuzz"
 REGRESSIONS = REPO / "fuzz" / "regressions"
 HARNESSES = ("link_raw", "link_frames", "link_keyed")
 MAX_LEN = 4096
+BAR_EXECS_S = 20_000  # executions per second per harness (issue 18)
 SAN_ENV = {
     "ASAN_OPTIONS": "abort_on_error=1:detect_leaks=1:symbolize=1",
     "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1",
@@ -47,7 +48,8 @@ class Result:
     def line(self) -> str:
         rate = self.execs / self.seconds if self.seconds else 0.0
         return (f"fuzz {self.harness}: {self.execs} executions in {self.seconds:.0f} s "
-                f"({rate:.0f}/s), coverage {self.cov}, features {self.features}, corpus {self.corpus}, "
+                f"({rate:.0f}/s, bar {BAR_EXECS_S:,}/s), coverage {self.cov}, "
+                f"features {self.features}, corpus {self.corpus}, "
                 f"{self.regressions} regression inputs, crashes {len(self.crashes)}")
 
 
@@ -106,7 +108,8 @@ def fuzz(harness: str, seconds: float | None = None, runs: int | None = None,
         log.append(line)
         m = _STATUS.match(line)
         if m:
-            res.execs, res.cov, res.features, res.corpus = int(m[1]), int(m[2]), int(m[3]), int(m[4])
+            res.execs, res.cov, res.features, res.corpus = (int(m[1]), int(m[2]), int(m[3]),
+                                                            int(m[4]))
         s = _STAT.match(line)
         if s and s[1] == "number_of_executed_units":
             res.execs = int(s[2])

@@ -76,8 +76,8 @@ def test_random_splits(lib):
 
 
 def test_prefix_equals_hashing_its_bytes(lib):
-    # the MAVLink signature's shape: key (32), header (10), payload, CRC (2), link id + timestamp (7);
-    # starting from the precomputed key rounds gives the same digest as hashing the key
+    # the MAVLink signature's shape: key (32), header (10), payload, CRC (2), link id and
+    # timestamp (7); starting from the precomputed key rounds gives the digest of hashing the key
     rng = random.Random(6)
     for payload_len in [0, 1, 9, 14, 15, 22, 23, 29, 69, 70, 86, 87, 150, 255]:
         key = rng.randbytes(32)
