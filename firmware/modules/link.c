@@ -21,6 +21,31 @@
 /* Every signed sender (ground station, and each peer blimp heard on a shared radio) takes a stream
  * slot; when they are full a new stream, such as the ground station after our reboot, is refused. */
 #define MAVLINK_MAX_SIGNING_STREAMS 32
+/* The library's SHA-256 hook (mavlink_sha256.h: HAVE_MAVLINK_SHA256): its signing and its signature
+ * check hash with lib/sha256 (docs/firmware.md "Signing cost"). Both start every hash with the 32-byte
+ * key, so the first eight rounds, which depend on the key alone, are kept for the key last seen. */
+#include "lib/crc16.h"
+#define HAVE_CRC_ACCUMULATE /* checksum.h's hook: its CRC, by table (lib/crc16.h) */
+static inline void crc_accumulate(uint8_t data, uint16_t *crcAccum) { *crcAccum = crc16_mcrf4xx_step(*crcAccum, data); }
+#include "lib/sha256.h"
+#define HAVE_MAVLINK_SHA256
+typedef sha256_ctx_t mavlink_sha256_ctx;
+static sha256_prefix32_t key_rounds;
+static bool key_rounds_valid;
+static inline void mavlink_sha256_init(mavlink_sha256_ctx *m) { sha256_init(m); }
+static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, uint32_t len)
+{
+    if (m->len == 0 && len == 32u) { /* the key (any 32-byte start is hashed the same way) */
+        if (!key_rounds_valid || memcmp(key_rounds.bytes, v, 32) != 0) {
+            sha256_prefix32(&key_rounds, (const uint8_t *)v);
+            key_rounds_valid = true;
+        }
+        sha256_init_prefix32(m, &key_rounds);
+        return;
+    }
+    sha256_update(m, v, len);
+}
+static inline void mavlink_sha256_final_48(mavlink_sha256_ctx *m, uint8_t result[6]) { sha256_final(m, result, 6); }
 #include <blimp/mavlink.h>
 
 _Static_assert(LINK_SEVERITY_EMERGENCY == MAV_SEVERITY_EMERGENCY && LINK_SEVERITY_DEBUG == MAV_SEVERITY_DEBUG &&
@@ -39,6 +64,7 @@ _Static_assert((int)VEHICLE_MODE_FOLLOWER == (int)BLIMP_SETPOINT_MODE_FOLLOWER, 
 #define LINK_RX_BUDGET 1024u                   /* bytes handled per port per iteration */
 #define LINK_PARAM_SAVE_DELAY_US 1000000u      /* save parameters this long after the last change */
 #define LINK_SAVE_RETRY_US 5000000u            /* after a failed save */
+#define LINK_SIGNING_RETRY_US 1000000u         /* after a failed save of the signing timestamp */
 #define LINK_REBOOT_DELAY_US 100000u           /* lets the COMMAND_ACK leave before rebooting */
 #define LINK_REFUSAL_TEXT_US 1000000u          /* at most one STATUSTEXT per second for refusals */
 #define LINK_PORT_IDLE_US 5000000u             /* telemetry streams on the wired port only while it hears
@@ -94,6 +120,7 @@ static struct {
     uint64_t ts_base;                /* signing clock = ts_base + now_us / 10 */
     uint64_t ts_floor;               /* signed frames at or below are replays: stored at boot + margin/2 */
     uint64_t ts_stored;
+    uint64_t signing_retry_us;       /* after a failed save of the signing slot */
     bool reboot_pending;
     uint64_t reboot_at_us;
     uint64_t refusal_text_us;
@@ -104,7 +131,6 @@ static struct {
     link_stats_t stats;
 } L;
 
-static mavlink_message_t rx_msg; /* the frame being handled (static: 300 bytes off the stack) */
 
 /* ---- sending ---- */
 
@@ -360,8 +386,11 @@ static void signing_clock_sync(void)
 /* ... and the stored timestamp stays within half a margin of the one in use. */
 static void signing_tick(void)
 {
+    if (!L.keyed) return; /* nothing signs or checks; SETUP_SIGNING syncs the clock itself */
     signing_clock_sync();
-    if (L.keyed && !L.locked && L.signing.timestamp > L.ts_stored + LINK_TS_MARGIN / 2u) (void)save_signing();
+    if (L.keyed && !L.locked && L.signing.timestamp > L.ts_stored + LINK_TS_MARGIN / 2u &&
+        (int64_t)(L.now_us - L.signing_retry_us) >= 0 && !save_signing())
+        L.signing_retry_us = L.now_us + LINK_SIGNING_RETRY_US; /* not an erase attempt every iteration */
 }
 
 static uint64_t frame_timestamp(const mavlink_message_t *msg)
@@ -661,16 +690,19 @@ static void receive(uint8_t port)
 {
     uint8_t buf[64];
     uint8_t chan = link_chan(port);
+    /* the frame being handled: the library's parse buffer itself (no copy of it per frame) */
+    mavlink_message_t *rx = mavlink_get_channel_buffer(chan);
     size_t budget = LINK_RX_BUDGET;
+    L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
     while (budget > 0) {
         size_t n = hal_serial_read(port, buf, budget < sizeof buf ? budget : sizeof buf);
         if (n == 0) break;
         budget -= n;
         for (size_t k = 0; k < n; k++) {
-            mavlink_status_t st;
-            L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE;
-            uint8_t r = mavlink_frame_char(chan, buf[k], &rx_msg, &st);
+            uint8_t r = mavlink_frame_char_buffer(rx, mavlink_get_channel_status(chan), buf[k], NULL, NULL);
             if (r == MAVLINK_FRAMING_INCOMPLETE) continue;
+            uint8_t sig = (uint8_t)L.signing.last_status; /* set by the library's check of this frame */
+            L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE; /* (only that check writes it) */
             if (r == MAVLINK_FRAMING_BAD_CRC) {
                 L.stats.rx_bad_crc++;
                 L.drop_window_bad++;
@@ -678,20 +710,19 @@ static void receive(uint8_t port)
             }
             L.heard[port] = true;
             L.heard_us[port] = L.now_us;
-            uint8_t sig = (uint8_t)L.signing.last_status;
             if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
-                rejected(port, &rx_msg, sig);
+                rejected(port, rx, sig);
                 continue;
             }
-            bool verified = L.keyed && (rx_msg.incompat_flags & MAVLINK_IFLAG_SIGNED) && sig == MAVLINK_SIGNING_STATUS_OK;
-            if (verified && frame_timestamp(&rx_msg) <= L.ts_floor) {
+            bool verified = L.keyed && (rx->incompat_flags & MAVLINK_IFLAG_SIGNED) && sig == MAVLINK_SIGNING_STATUS_OK;
+            if (verified && frame_timestamp(rx) <= L.ts_floor) {
                 /* Signed before our last boot: a replay the library's fresh stream table cannot see. */
-                rejected(port, &rx_msg, MAVLINK_SIGNING_STATUS_REPLAY);
+                rejected(port, rx, MAVLINK_SIGNING_STATUS_REPLAY);
                 continue;
             }
             L.stats.rx_packets++;
             L.drop_window_rx++;
-            handle(port, &rx_msg, !L.keyed || (verified && !L.locked));
+            handle(port, rx, !L.keyed || (verified && !L.locked));
         }
     }
 }
