@@ -154,6 +154,7 @@ class SwarmLayout:
         self.ref = leader if leader in self.index else self.order[0]
         n = NB * len(self.order)
         self.ekf = ExtendedKalmanFilter(dim_x=n, dim_z=2)
+        self._transitions: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}   # (dt, ref, order)
         self.ekf.x = np.zeros((n, 1))
         P = np.zeros((n, n))
         for s in self.order:
@@ -263,7 +264,13 @@ class SwarmLayout:
         dt = t_s - self.t_s
         if dt <= 0.0:
             return
-        self.ekf.F, self.ekf.Q = self._transition(dt)
+        key = (dt, self.ref, self.order)
+        fq = self._transitions.get(key)
+        if fq is None:                   # the same intervals recur (frame and control periods)
+            if len(self._transitions) >= 512:
+                self._transitions.clear()
+            fq = self._transitions[key] = self._transition(dt)
+        self.ekf.F, self.ekf.Q = fq
         self.ekf.predict()
         self.t_s = t_s
 
