@@ -1,17 +1,13 @@
 /* The host board: every HAL function over plain memory (see host_board.h). Single instance:
  * a process that needs several blimps loads several copies of the library. */
 #include "host_board.h"
+#include "byte_fifo.h"
 
 #include <string.h>
 
 #include "hal/battery.h"
 #include "hal/clock.h"
 #include "hal/system.h"
-
-typedef struct {
-    uint8_t buf[HOST_SERIAL_BUF];
-    size_t len;
-} host_fifo_t;
 
 static struct {
     uint64_t now_us;
@@ -20,8 +16,8 @@ static struct {
     hal_altimeter_sample_t alt;
     bool alt_new;
     float battery_v;
-    host_fifo_t rx[HAL_SERIAL_PORTS];
-    host_fifo_t tx[HAL_SERIAL_PORTS];
+    byte_fifo_t rx[HAL_SERIAL_PORTS];
+    byte_fifo_t tx[HAL_SERIAL_PORTS];
     float rotors[HAL_ROTOR_COUNT];
     uint32_t reboots;
     uint8_t storage[HAL_STORAGE_SLOTS][HAL_STORAGE_SLOT_SIZE];
@@ -50,32 +46,14 @@ void host_set_altimeter(float range_m, bool valid)
 
 void host_set_battery_v(float volts) { host.battery_v = volts; }
 
-static size_t fifo_push(host_fifo_t *f, const uint8_t *buf, size_t len)
-{
-    size_t n = len < HOST_SERIAL_BUF - f->len ? len : HOST_SERIAL_BUF - f->len;
-    memcpy(f->buf + f->len, buf, n);
-    f->len += n;
-    return n;
-}
-
-static size_t fifo_pop(host_fifo_t *f, uint8_t *buf, size_t max)
-{
-    if (f->len == 0) return 0; /* the common case: every port is polled every iteration */
-    size_t n = max < f->len ? max : f->len;
-    memcpy(buf, f->buf, n);
-    memmove(f->buf, f->buf + n, f->len - n);
-    f->len -= n;
-    return n;
-}
-
 size_t host_serial_inject(uint8_t port, const uint8_t *buf, size_t len)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_push(&host.rx[port], buf, len) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_push(&host.rx[port], buf, len) : 0;
 }
 
 size_t host_serial_take(uint8_t port, uint8_t *buf, size_t max)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_pop(&host.tx[port], buf, max) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_pop(&host.tx[port], buf, max) : 0;
 }
 
 void host_rotors_get(float out[HAL_ROTOR_COUNT]) { memcpy(out, host.rotors, sizeof host.rotors); }
@@ -131,12 +109,12 @@ float hal_battery_voltage_v(void) { return host.battery_v; }
 
 size_t hal_serial_read(uint8_t port, uint8_t *buf, size_t max)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_pop(&host.rx[port], buf, max) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_pop(&host.rx[port], buf, max) : 0;
 }
 
 size_t hal_serial_write(uint8_t port, const uint8_t *buf, size_t len)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_push(&host.tx[port], buf, len) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_push(&host.tx[port], buf, len) : 0;
 }
 
 bool hal_serial_is_trusted(uint8_t port) { return port == HAL_SERIAL_WIRED; }

@@ -3,6 +3,7 @@
  * see. The sensor and storage HAL comes from boards/stm32f405 itself, over spi.c, i2c.c, flash.c. */
 #include <string.h>
 
+#include "../host/byte_fifo.h"
 #include "../stm32f405/board.h"
 #include "hal/battery.h"
 #include "hal/clock.h"
@@ -11,19 +12,12 @@
 #include "hal/system.h"
 #include "models.h"
 
-#define FIFO 8192u
-
-typedef struct {
-    uint8_t buf[FIFO];
-    size_t len;
-} fifo_t;
-
 hostbus_world_t hostbus_world;
 
 static struct {
     uint64_t now_us;
     uint32_t noise_state;
-    fifo_t rx[HAL_SERIAL_PORTS], tx[HAL_SERIAL_PORTS];
+    byte_fifo_t rx[HAL_SERIAL_PORTS], tx[HAL_SERIAL_PORTS];
     float rotors[HAL_ROTOR_COUNT];
     float battery_v;
     uint32_t reboots;
@@ -112,41 +106,24 @@ void board_watchdog_kick(void) { }
 
 uint64_t hal_time_us(void) { return hb.now_us; }
 
-static size_t fifo_push(fifo_t *f, const uint8_t *buf, size_t len)
-{
-    size_t n = len < FIFO - f->len ? len : FIFO - f->len;
-    memcpy(f->buf + f->len, buf, n);
-    f->len += n;
-    return n;
-}
-
-static size_t fifo_pop(fifo_t *f, uint8_t *buf, size_t max)
-{
-    size_t n = max < f->len ? max : f->len;
-    memcpy(buf, f->buf, n);
-    memmove(f->buf, f->buf + n, f->len - n);
-    f->len -= n;
-    return n;
-}
-
 size_t hostbus_serial_inject(uint8_t port, const uint8_t *buf, size_t len)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_push(&hb.rx[port], buf, len) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_push(&hb.rx[port], buf, len) : 0;
 }
 
 size_t hostbus_serial_take(uint8_t port, uint8_t *buf, size_t max)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_pop(&hb.tx[port], buf, max) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_pop(&hb.tx[port], buf, max) : 0;
 }
 
 size_t hal_serial_read(uint8_t port, uint8_t *buf, size_t max)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_pop(&hb.rx[port], buf, max) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_pop(&hb.rx[port], buf, max) : 0;
 }
 
 size_t hal_serial_write(uint8_t port, const uint8_t *buf, size_t len)
 {
-    return port < HAL_SERIAL_PORTS ? fifo_push(&hb.tx[port], buf, len) : 0;
+    return port < HAL_SERIAL_PORTS ? byte_fifo_push(&hb.tx[port], buf, len) : 0;
 }
 
 bool hal_serial_is_trusted(uint8_t port) { return port == HAL_SERIAL_WIRED; }
