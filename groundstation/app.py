@@ -136,7 +136,6 @@ class Pipeline:
                                   {b.sysid: b.envelope_length_m / 2.0 for b in cfg.blimps})
         self.layout_errors = 0
         self.layout_error: str | None = None
-        self.last_layout: LayoutEstimate | None = None   # at the last control step
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -256,7 +255,8 @@ class Pipeline:
             self.status[sysid].setpoint = sp
             setpoints[sysid] = sp
         self._note_alerts(t_s)
-        self.last_layout = self._layout_call(self.layout.estimate, t_s, self.swarm.leader)
+        # the layout follows the lead at the step it changes; its estimate is made where read
+        self._layout_call(self.layout.set_leader, self.swarm.leader)
         return setpoints
 
     def layout_at(self, t_s: float) -> LayoutEstimate | None:
@@ -597,8 +597,6 @@ class GroundStation:
         self._next_heartbeat_s = 0.0
         self._estop_due: list[float] = []
         self._loop: asyncio.AbstractEventLoop | None = None   # set while run() runs
-        d = mavlink_dialect.load()
-        self._arm_cmd = d.MAV_CMD_COMPONENT_ARM_DISARM
         # the one dispatch table on message type: what the station itself needs; subscribe()
         # adds more (the UI: battery, heartbeats, status texts, command acks)
         self._handlers: dict[str, list[MessageHandler]] = {
@@ -849,18 +847,13 @@ class GroundStation:
         link = self.links.get(sysid)
         if link is not None and not (arm and self.refused(sysid)):
             link.send(link.dialect.MAVLink_command_long_message(
-                sysid, 1, self._arm_cmd, 0, 1.0 if arm else 0.0,
+                sysid, 1, link.dialect.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0 if arm else 0.0,
                 FORCE_DISARM if force and not arm else 0.0, 0, 0, 0, 0, 0))
 
     def send_roles(self, now: float) -> None:
         fields_ = self.pipeline.role_message_fields(int(now * 1000))
         for link in self.links.values():
             link.send(link.dialect.MAVLink_blimp_swarm_role_message(**fields_))
-
-    def hold_all(self) -> None:
-        """HOLD to every blimp (hold the current height)."""
-        for sysid in self.cfg.order:
-            self.send_setpoint(sysid, hold_setpoint(sysid), self.now())
 
     def _log_packet(self, data: bytes) -> None:
         if self.log is not None:

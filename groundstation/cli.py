@@ -40,10 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--key", metavar="FILE", default=None,
                      help="sign with the swarm key in FILE (blimp-gs keys new; for --sitl, or "
                      "instead of the swarm file's signing_key_hex)")
-    fly.add_argument("--mavlink-port-base", type=int, default=14560,
-                     help="with --sitl: blimp k at UDP base+k (as blimp-sitl run)")
-    fly.add_argument("--video-port-base", type=int, default=8600,
-                     help="with --sitl: blimp k's camera at http://127.0.0.1:base+k/stream.mjpg")
+    _port_args(fly, "with --sitl: ")
     _ui_args(fly)
     demo = sub.add_parser("demo", help="a simulated swarm (blimp-sitl run) with the operator UI")
     demo.add_argument("--blimps", type=int, default=3)
@@ -58,10 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--wired-pty", default=str(DEMO_DIR / "wired"), metavar="DIR",
                       help="the blimps' wired ports, where the key is installed "
                       "(default: %(default)s)")
-    demo.add_argument("--mavlink-port-base", type=int, default=14560,
-                      help="blimp k at UDP base+k (blimp-sitl run's option)")
-    demo.add_argument("--video-port-base", type=int, default=8600,
-                      help="blimp k's camera at http://127.0.0.1:base+k/stream.mjpg")
+    _port_args(demo)
     _ui_args(demo, default_on=True)
     cal = sub.add_parser("calibrate", help="focal length from a blimp at a known distance")
     cal.add_argument("--camera", required=True, help="camera: device index, URL or file")
@@ -127,6 +121,14 @@ def _keys(args) -> int:
         transport.close()
     print(text, file=sys.stdout if ok else sys.stderr)
     return 0 if ok else 1
+
+
+def _port_args(p: argparse.ArgumentParser, when: str = "") -> None:
+    """The simulator's endpoints (as blimp-sitl run's options)."""
+    p.add_argument("--mavlink-port-base", type=int, default=14560,
+                   help=f"{when}blimp k at UDP base+k (as blimp-sitl run)")
+    p.add_argument("--video-port-base", type=int, default=8600,
+                   help=f"{when}blimp k's camera at http://127.0.0.1:base+k/stream.mjpg")
 
 
 def _ui_args(p: argparse.ArgumentParser, default_on: bool = False) -> None:

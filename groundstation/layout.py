@@ -154,7 +154,7 @@ class SwarmLayout:
         self.ref = leader if leader in self.index else self.order[0]
         n = NB * len(self.order)
         self.ekf = ExtendedKalmanFilter(dim_x=n, dim_z=2)
-        self._transitions: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}   # (dt, ref, order)
+        self._transitions: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}   # (dt, ref)
         self.ekf.x = np.zeros((n, 1))
         P = np.zeros((n, n))
         for s in self.order:
@@ -264,15 +264,19 @@ class SwarmLayout:
         dt = t_s - self.t_s
         if dt <= 0.0:
             return
-        key = (dt, self.ref, self.order)
+        self.ekf.F, self.ekf.Q = self._transition_for(dt)
+        self.ekf.predict()
+        self.t_s = t_s
+
+    def _transition_for(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """_transition(dt), kept: the same intervals recur (frame and control periods)."""
+        key = (dt, self.ref)
         fq = self._transitions.get(key)
-        if fq is None:                   # the same intervals recur (frame and control periods)
+        if fq is None:
             if len(self._transitions) >= 512:
                 self._transitions.clear()
             fq = self._transitions[key] = self._transition(dt)
-        self.ekf.F, self.ekf.Q = fq
-        self.ekf.predict()
-        self.t_s = t_s
+        return fq
 
     def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Every blimp at constant velocity with white acceleration (filterpy's discrete white
@@ -637,7 +641,7 @@ class SwarmLayout:
             self.set_leader(leader)
         x, P = self.ekf.x.copy(), self.ekf.P.copy()
         if self.t_s is not None and t_s > self.t_s:
-            F, Q = self._transition(t_s - self.t_s)
+            F, Q = self._transition_for(t_s - self.t_s)
             x, P = F @ x, F @ P @ F.T + Q
         yaw_ref = self._yaw(self.ref, t_s)
         oriented = yaw_ref is not None      # without the leader's yaw, its frame's axes are not

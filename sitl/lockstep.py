@@ -170,9 +170,6 @@ class LockstepSession:
                 break
         return self.gs.now()
 
-    def hold_all(self) -> None:
-        self.gs.hold_all()
-
     def _sample(self, now: float, setpoints: dict[int, Setpoint]) -> None:
         self.setpoints = setpoints
         poses = self._poses

@@ -63,7 +63,7 @@ def flight():
         pl = session.pipeline
 
         def score(now, poses):
-            est = pl.last_layout
+            est = pl.layout_at(now)
             lead = poses[est.leader]
             c, s = math.cos(lead.yaw_rad), math.sin(lead.yaw_rad)
             for k in session.cfg.order:
