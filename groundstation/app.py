@@ -85,6 +85,10 @@ def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
                      int(msg.time_boot_ms))
 
 
+REASSIGN_EVERY_S = 1.0    # slot assignment reconsidered this often (Pipeline.slot_for) ...
+REASSIGN_GAIN_M2 = 0.3    # ... and changed only for a gain this large
+
+
 @dataclass
 class BlimpStatus:
     """Everything the pipeline knows about one blimp (for control, logs and the UI)."""
@@ -100,6 +104,7 @@ class BlimpStatus:
     frozen_since_s: float | None = None  # time of the image the frames keep repeating
     frozen_frames: int = 0
     controller_error: str | None = None  # the last step's exception, while it keeps failing
+    slot_mode: str = ""     # a follower's: "slot", "separating" or "fallback" (formation.py)
 
 
 class Pipeline:
@@ -130,12 +135,18 @@ class Pipeline:
         self.strict = strict if strict is not None else os.environ.get(STRICT_ENV) == "1"
         self.controller_errors = 0
         self._own_alert_keys: dict[tuple[AlertKind, int], Alert] = {}
-        # the swarm layout (layout.py): read-only here, no setpoint depends on it yet
+        # the swarm layout (layout.py): it places the followers for their slots and separation
+        self.ahead = {b.sysid: b.envelope_length_m / 2.0 for b in cfg.blimps}
         self.layout = SwarmLayout(cfg.order, self.swarm.leader,
-                                  {b.sysid: b.calibration for b in cfg.blimps},
-                                  {b.sysid: b.envelope_length_m / 2.0 for b in cfg.blimps})
+                                  {b.sysid: b.calibration for b in cfg.blimps}, self.ahead)
         self.layout_errors = 0
         self.layout_error: str | None = None
+        self._layout_now: LayoutEstimate | None = None   # this control step's
+        # slots: per target, its followers -> slot index (formation.assign_slots)
+        self.slots: dict[int, dict[int, int]] = {}
+        self.look_round = formation.LookRound()     # the start-up look-round (formation.py)
+        self._slot_key: dict[int, tuple] = {}
+        self._next_assign_s: dict[int, float] = {}
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -239,6 +250,7 @@ class Pipeline:
         self.assistant.update(t_s, self.cfg.order, leader, out.command.yaw,
                               tel.yaw_rate_rad_s if tel else None)
         self.last_command = out.command
+        self._layout_now = None if self.cfg.formation.shape == "paper" else self.layout_at(t_s)
         setpoints = {}
         for sysid in self.cfg.order:
             try:
@@ -282,25 +294,64 @@ class Pipeline:
         st = self.status[sysid]
         if self.swarm.role(sysid) is Role.LEADER:
             st.slot = formation.leader_state(st.slot, t_s)
+            tel = self.fresh_telemetry(sysid, t_s)
+            self.look_round, command = formation.look_round_step(
+                self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
+                command, t_s)
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)
         tel = self.fresh_telemetry(sysid, t_s)
         target_tel = self.fresh_telemetry(target, t_s) if target in self.status else None
+        slot = self.slot_for(sysid, target, t_s)
+        est = self._layout_now
+        cmd = formation.slot_command(
+            self.cfg.formation, slot, self.ahead[sysid],
+            est.blimps.get(sysid) if est is not None else None,
+            est.blimps.values() if est is not None else ())
+        following = self.swarm.role(sysid) is Role.FOLLOWER
+        track = self.estimate(sysid, target, t_s)
         inputs = formation.SlotInputs(
-            following=self.swarm.role(sysid) is Role.FOLLOWER, target=target,
-            track=self.estimate(sysid, target, t_s),
+            following=following, target=target, track=track,
             own_height_m=tel.height_m if tel else None,
             own_pitch_rad=tel.pitch_rad if tel else 0.0,
             target_height_m=target_tel.height_m if target_tel else None,
-            slot_bearing_rad=self.slot_bearing(sysid, target))
+            slot_bearing_rad=cmd.bearing_rad, slot_range_m=cmd.range_m)
         st.slot, sp = formation.step(st.slot, self.cfg.gains, self.cfg.formation, sysid, inputs,
                                      t_s)
+        st.slot_mode = cmd.mode if following and track is not None and track.valid else ""
         return sp
 
+    def slot_for(self, sysid: int, target: int, t_s: float) -> formation.Slot:
+        """This follower's slot among whoever follows target (formation.shape_slots), assigned
+        by formation.assign_slots: afresh when the leader or its followers change, and each
+        second where the layout places them, taken only when it cuts the summed squared
+        distance to the slots by over REASSIGN_GAIN_M2 (no flapping)."""
+        f = self.cfg.formation
+        mates = tuple(s for s in self.cfg.order if s != target and self.swarm.follows(s) == target)
+        slots = formation.shape_slots(f, len(mates))
+        ahead = self.ahead[sysid]
+        key = (self.swarm.leader, mates)
+        est = self._layout_now
+        places = {} if est is None else {
+            s: (est.blimps[s].x_m, est.blimps[s].y_m) for s in mates
+            if s in est.blimps and est.blimps[s].observable} if target == self.swarm.leader \
+            else {}
+        if self._slot_key.get(target) != key:
+            self._slot_key[target] = key
+            self.slots[target] = formation.assign_slots(slots, mates, ahead, places)
+            self._next_assign_s[target] = t_s + REASSIGN_EVERY_S
+        elif len(places) >= 2 and t_s >= self._next_assign_s.get(target, 0.0):
+            self._next_assign_s[target] = t_s + REASSIGN_EVERY_S
+            now = self.slots[target]
+            new = formation.assign_slots(slots, mates, ahead, places)
+            if (formation.assignment_cost(now, slots, ahead, places)
+                    - formation.assignment_cost(new, slots, ahead, places) > REASSIGN_GAIN_M2):
+                self.slots[target] = new
+        return slots[self.slots[target].get(sysid, 0)]
+
     def slot_bearing(self, sysid: int, target: int) -> float:
-        """psi_setpoint of eq (8) for this follower (formation.slot_bearing)."""
-        return formation.slot_bearing(self.cfg.formation, self.cfg.order, self.swarm.following,
-                                      sysid, target)
+        """psi_setpoint of eq (8) at this follower's slot, before slot keeping."""
+        return self.slot_for(sysid, target, self.now_s).bearing_rad
 
     def _note_alerts(self, t_s: float) -> None:
         """Events for the pipeline's own alerts (the swarm emits its own): raised when one

@@ -65,6 +65,10 @@ class Gains:
     search_backoff_n: float = 0.03      # backward force of a search's back-off (no turning)
 
 
+# The formation shapes (formation.py shape_slots): the paper's law and four slot shapes
+SHAPES = ("triangle", "line", "column", "wedge", "paper")
+
+
 @dataclass(frozen=True)
 class Formation:
     d_setpoint_m: float = 1.5           # paper: d_setpoint = 1.5 m
@@ -73,6 +77,27 @@ class Formation:
     # (+s, -s, +2s, ...) so that they trail it side by side instead of converging on the same
     # point behind it (and bumping). 0 gives the paper's psi_setpoint for every follower.
     slot_bearing_rad: float = 0.25
+    # The formation's shape (formation.py SHAPES): the slots in the leader's frame, each a range
+    # and a bearing of the leader as the follower sees it flying the leader's heading.
+    # "paper": every follower at d_setpoint and psi_setpoint (the paper's law, no slots).
+    shape: str = "triangle"
+    rank_spacing_m: float = 0.9         # each rank of a shape this much farther back
+    # Slot keeping from the swarm layout (formation.py slot_command): the follower steers
+    # toward its slot's lateral place, this many rad per m of error, at most slot_turn_max_rad
+    slot_gain_rad_per_m: float = 0.3
+    slot_turn_max_rad: float = 0.12
+    slot_bearing_max_rad: float = 0.35  # never asks for the leader nearer the frame edge
+    # Separation (formation.py slot_command): two hulls closer than this (hull to hull) push
+    # the follower back by up to separation_range_m and turn it away by up to
+    # separation_turn_rad, over slot keeping
+    separation_margin_m: float = 0.5
+    separation_range_m: float = 0.8
+    separation_turn_rad: float = 0.15
+    # The start-up look-round (formation.look_round_step): the leader turns once round in place
+    # at this yaw stick, so that its camera sweeps its followers while they watch it (the
+    # layout's relative headings, hence the slots); any forward or yaw stick ends it. 0: none
+    look_round_stick: float = 0.6
+    look_round_timeout_s: float = 20.0
     height_m: float = 1.2               # height target when the leader's height is unknown
     height_offset_m: float = 0.0        # follower height = leader height + offset
     control_rate_hz: float = 20.0       # BLIMP_SETPOINT rate to each blimp
@@ -335,8 +360,13 @@ class _Reader:
         base = Formation()
         data = self.table(data, path, {f.name for f in fields(Formation)})
         values = {}
+        if "shape" in data:
+            values["shape"] = self.string(data, path, "shape")
+            if values["shape"] not in SHAPES:
+                raise self.fail(path + ("shape",), f"unknown shape {values['shape']!r} "
+                                f"(one of: {', '.join(SHAPES)})")
         for f in fields(Formation):
-            if f.name in data:
+            if f.name in data and f.name != "shape":
                 signed = f.name in ("psi_setpoint_rad", "height_offset_m", "slot_bearing_rad")
                 values[f.name] = self.number(data, path, f.name, positive=not signed)
         return Formation(**{**base.__dict__, **values})

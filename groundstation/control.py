@@ -104,15 +104,17 @@ def height_target(inp: FollowerInputs, formation: Formation) -> float:
 
 
 def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysid: int,
-                  inp: FollowerInputs, dt_s: float,
-                  psi_setpoint_rad: float | None = None) -> tuple[FollowerState, Setpoint]:
-    """Eqs (5), (6), (8) with the eq (4) feed-forward, for a follower that sees its leader.
+                  inp: FollowerInputs, dt_s: float, psi_setpoint_rad: float | None = None,
+                  d_setpoint_m: float | None = None) -> tuple[FollowerState, Setpoint]:
+    """Eqs (5), (6), (8) with the eq (4) feed-forward, for a follower that sees its leader, at
+    the formation's d_setpoint and psi_setpoint or the slot's (formation.py) where given.
     Sign conventions: d > d_setpoint -> positive closing speed -> nose up pitch target and
     forward force; leader to the right (psi > 0) -> positive torque (nose right, FRD)."""
     track = inp.track
     if track is None or not track.valid:
         raise ValueError("follower_step needs a valid track; search instead")
     psi_set = formation.psi_setpoint_rad if psi_setpoint_rad is None else psi_setpoint_rad
+    d_set = formation.d_setpoint_m if d_setpoint_m is None else d_setpoint_m
     if not track.distance_sigma_m <= formation.range_sigma_max_m:
         # bearing only (clipped detections): turn toward it, no forward drive, loops held
         yaw, torque = pid_step(state.yaw, gains.yaw, psi_set, track.bearing_rad, dt_s)
@@ -120,8 +122,7 @@ def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysi
         return new, Setpoint(sysid, SetpointMode.FOLLOWER, torque_z_nm=torque,
                              height_m=height_target(inp, formation)).finite()
     # eq (5): closing speed demand from the distance error (direct acting: too far -> close in)
-    dist, v_cmd = pid_step(state.distance, gains.distance, formation.d_setpoint_m,
-                           track.distance_m, dt_s)
+    dist, v_cmd = pid_step(state.distance, gains.distance, d_set, track.distance_m, dt_s)
     # eq (6): v_h,current is the camera's closing speed -d' (no velocity sensor): the loops
     # regulate the motion relative to the leader; the integral carries the leader's speed
     closing_m_s = -track.range_rate_m_s

@@ -1,16 +1,20 @@
 """What each blimp that does not lead does, as a pure step with time passed in: follow (the
-paper's eqs 5-8 cascade of control.py, at its bearing slot), or search (rotate toward where the
-target was last seen, level with it, backing away now and then: control.search_setpoint). The
-ground station's Pipeline only wires it: it passes what the swarm, the tracks and the telemetry
-say, and keeps the returned state. A change to how the formation flies goes here.
+paper's eqs 5-8 cascade of control.py, at its slot), or search (rotate toward where the target
+was last seen, level with it, backing away now and then: control.search_setpoint). The shape's
+slots (shape_slots), who takes which (assign_slots) and the slot's range and bearing after slot
+keeping and separation from the swarm layout (slot_command) are pure functions here too. The
+ground station's Pipeline only wires them: it passes what the swarm, the tracks, the layout and
+the telemetry say, and keeps the returned state. A change to how the formation flies goes here.
+docs/groundstation.md "Formation shapes, slots and separation".
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
-from groundstation.config import Formation, Gains
+from groundstation.config import SHAPES, Formation, Gains
 from groundstation.control import (
     FollowerInputs,
     FollowerState,
@@ -19,6 +23,8 @@ from groundstation.control import (
     search_setpoint,
 )
 from groundstation.estimate import TrackEstimate
+from groundstation.layout import BlimpEstimate, wrap
+from groundstation.pilot import OperatorCommand
 
 # Without a last bearing of the target a search turns this way (positive: right, FRD).
 DEFAULT_SEARCH_DIRECTION = 1.0
@@ -44,19 +50,204 @@ class SlotInputs:
     own_height_m: float | None       # fresh telemetry, else None
     own_pitch_rad: float = 0.0
     target_height_m: float | None = None   # the target's own fresh telemetry
-    slot_bearing_rad: float = 0.0    # psi_setpoint of eq (8): slot_bearing()
+    slot_bearing_rad: float = 0.0    # psi_setpoint of eq (8): slot_command()
+    slot_range_m: float | None = None  # d_setpoint of eq (5) at the slot (None: the paper's)
 
 
-def slot_bearing(formation: Formation, order: tuple[int, ...], follows: Mapping[int, int],
-                 sysid: int, target: int) -> float:
-    """psi_setpoint of eq (8) for this follower: the paper's psi_setpoint when it is the only one
-    of its leader, else its slot +s, -s, +2s, ... by its rank in the swarm order."""
-    mates = [s for s in order if s != target and follows[s] == target]
-    if len(mates) < 2 or formation.slot_bearing_rad == 0.0:
-        return formation.psi_setpoint_rad
-    rank = mates.index(sysid)
-    side = 1.0 if rank % 2 == 0 else -1.0
-    return formation.psi_setpoint_rad + side * formation.slot_bearing_rad * (rank // 2 + 1)
+HULL_LENGTH_M = 0.8        # the envelope's length and diameter (separation's ellipse)
+HULL_DIAMETER_M = 0.4
+
+
+@dataclass(frozen=True)
+class Slot:
+    """One place of a shape: the range [m] and bearing [rad, > 0 right] of its leader as the
+    follower's camera sees it while it flies the leader's heading."""
+    range_m: float
+    bearing_rad: float
+
+    def position(self, camera_ahead_m: float) -> tuple[float, float]:
+        """The follower's centre in the leader's frame (x ahead, y right) [m]: leader = centre
+        + (a + r cos b, r sin b) for a follower flying the leader's heading."""
+        return (-(camera_ahead_m + self.range_m * math.cos(self.bearing_rad)),
+                -self.range_m * math.sin(self.bearing_rad))
+
+
+def shape_slots(f: Formation, n: int) -> tuple[Slot, ...]:
+    """The n slots of the formation's shape, nearest first. One follower: the paper's
+    (d_setpoint, psi_setpoint) whatever the shape. Every follower sees its leader within
+    +-slot_bearing_rad, so each slot's line of sight is its own ray from the leader (distinct
+    bearings) where the shape allows: docs/groundstation.md gives the occlusion limits."""
+    d, s, dr = f.d_setpoint_m, f.slot_bearing_rad, f.rank_spacing_m
+    if n <= 1 or f.shape == "paper" or s == 0.0:
+        return tuple(Slot(d, f.psi_setpoint_rad) for _ in range(n))
+    out: list[Slot] = []
+    if f.shape == "triangle":     # a pair at d, one behind between them, a narrower pair ...
+        cycle = ((s, -s), (0.0,), (s / 2, -s / 2))
+        rank = 0
+        while len(out) < n:
+            out += [Slot(d + rank * dr, b) for b in cycle[rank % 3]]
+            rank += 1
+    elif f.shape == "line":       # abreast, behind the leader: one x, bearings spread
+        for k in range(n):
+            b = s - 2.0 * s * k / (n - 1)
+            out.append(Slot(d * math.cos(s) / math.cos(b), b))
+    elif f.shape == "column":     # one behind the other, staggered so each sees past
+        out = [Slot(d + k * dr, (s / 2) * (1 if k % 2 == 0 else -1)) for k in range(n)]
+    elif f.shape == "wedge":      # a V of pairs, each rank narrower than the last
+        rank = 0
+        while len(out) < n:
+            b = s if rank % 2 == 0 else s / 2
+            out += [Slot(d + rank * dr, b), Slot(d + rank * dr, -b)]
+            rank += 1
+    else:
+        raise ValueError(f"unknown shape {f.shape!r} (one of: {', '.join(SHAPES)})")
+    return tuple(out[:n])
+
+
+def occluded(slots: Sequence[Slot], camera_ahead_m: float,
+             hull_radius_m: float = HULL_DIAMETER_M / 2) -> list[tuple[int, int]]:
+    """(k, j) for every slot k whose line of sight to the leader passes within a hull radius
+    plus the leader's own half width of slot j's centre (j nearer the leader): the shapes'
+    occlusion check, with every follower flying the leader's heading."""
+    out = []
+    for k, sk in enumerate(slots):
+        cx, cy = sk.position(camera_ahead_m)
+        cx += camera_ahead_m                              # the camera, the ray's start
+        for j, sj in enumerate(slots):
+            if j == k or sj.range_m >= sk.range_m:
+                continue
+            px, py = sj.position(camera_ahead_m)
+            t = max(0.0, min(1.0, ((px - cx) * -cx + (py - cy) * -cy) / (cx * cx + cy * cy)))
+            miss = math.hypot(cx + t * -cx - px, cy + t * -cy - py)
+            if miss < hull_radius_m + HULL_DIAMETER_M / 2 * t:
+                out.append((k, j))
+    return out
+
+
+def assign_slots(slots: Sequence[Slot], followers: Sequence[int], camera_ahead_m: float,
+                 positions: Mapping[int, tuple[float, float]]) -> dict[int, int]:
+    """follower -> slot index, greedy by cost: the (follower, slot) pair of least squared
+    distance from the follower's place in the leader's frame (the layout's, where it has one)
+    to the slot goes first, then the next among the rest. Followers without a place take the
+    slots left, in swarm order."""
+    places = [s.position(camera_ahead_m) for s in slots]
+    pairs = sorted(((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2, k, f)
+                   for f in followers if f in positions
+                   for k, q in enumerate(places) for p in (positions[f],))
+    out: dict[int, int] = {}
+    for _, k, f in pairs:
+        if f not in out and k not in out.values():
+            out[f] = k
+    free = [k for k in range(len(slots)) if k not in out.values()]
+    for f in followers:
+        if f not in out and free:
+            out[f] = free.pop(0)
+    return out
+
+
+def assignment_cost(assignment: Mapping[int, int], slots: Sequence[Slot],
+                    camera_ahead_m: float, positions: Mapping[int, tuple[float, float]]) -> float:
+    """Sum of squared distances [m^2] from each placed follower to its slot."""
+    total = 0.0
+    for f, k in assignment.items():
+        if f in positions and k < len(slots):
+            q = slots[k].position(camera_ahead_m)
+            total += (positions[f][0] - q[0]) ** 2 + (positions[f][1] - q[1]) ** 2
+    return total
+
+
+@dataclass(frozen=True)
+class SlotCommand:
+    range_m: float
+    bearing_rad: float
+    mode: str            # "slot" (layout), "separating" (layout, a hull too near), "fallback"
+
+
+def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEstimate | None,
+                 others: Iterable[BlimpEstimate]) -> SlotCommand:
+    """The range and bearing setpoints of eqs (5) and (8) for a follower at `slot`.
+    Without an observable layout estimate of its own: the slot's, unchanged (the paper's
+    distance/bearing following at the slot: "fallback"). With one:
+    - separation first: each other blimp placed by the layout, in the follower's body frame
+      (dx ahead, dy right), is inside the ellipse of semi-axes (L + m, D + m) (hull length L,
+      diameter D, margin m) when q = |(dx / (L + m), dy / (D + m))| < 1; with p = 1 - q, one
+      ahead or beside (dx > -D) pushes the range setpoint back by p * separation_range_m, and
+      every one turns it away by p * separation_turn_rad (nose away from its side);
+    - else slot keeping: the lateral error e = y_slot - y (leader's frame) turns the nose
+      toward the slot by clamp(slot_gain * e, +-slot_turn_max_rad), which moves it sideways
+      while it moves (a blimp moves along its nose);
+    the bearing setpoint then stays within +-slot_bearing_max_rad."""
+    if own is None or not own.observable:
+        return SlotCommand(slot.range_m, slot.bearing_rad, "fallback")
+    m = f.separation_margin_m
+    c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
+    back, turn = 0.0, 0.0
+    for o in others:
+        if o.sysid == own.sysid or not o.placed or not o.position_sigma_m < 0.5:
+            continue
+        ex, ey = o.x_m - own.x_m, o.y_m - own.y_m
+        dx, dy = c * ex + s * ey, -s * ex + c * ey
+        q = math.hypot(dx / (HULL_LENGTH_M + m), dy / (HULL_DIAMETER_M + m))
+        if q >= 1.0:
+            continue
+        push = 1.0 - q
+        if dx > -HULL_DIAMETER_M:
+            back = max(back, push * f.separation_range_m)
+        turn += -math.copysign(push * f.separation_turn_rad, dy if dy != 0 else 1.0)
+    lim = f.slot_bearing_max_rad
+    if back > 0.0 or turn != 0.0:
+        turn = max(-f.separation_turn_rad, min(f.separation_turn_rad, turn))
+        bearing = max(-lim, min(lim, slot.bearing_rad - turn))
+        return SlotCommand(slot.range_m + back, bearing, "separating")
+    _, y_slot = slot.position(camera_ahead_m)
+    turn = max(-f.slot_turn_max_rad, min(f.slot_turn_max_rad,
+                                         f.slot_gain_rad_per_m * (y_slot - own.y_m)))
+    return SlotCommand(slot.range_m, max(-lim, min(lim, slot.bearing_rad - turn)), "slot")
+
+
+@dataclass(frozen=True)
+class LookRound:
+    """The start-up look-round of one leader: "pending" (no yaw yet), "turning", or "done"
+    (once round, timed out, overridden by the operator, or the lead passed on)."""
+    leader: int = 0
+    phase: str = "pending"
+    turned_rad: float = 0.0
+    last_yaw_rad: float | None = None
+    since_s: float | None = None
+    why: str = ""
+
+
+OVERRIDE_STICK = 0.05     # a forward or yaw stick beyond this is the operator flying
+
+
+def look_round_step(lr: LookRound, f: Formation, leader: int, yaw_rad: float | None,
+                    command: OperatorCommand, t_s: float) -> tuple[LookRound, OperatorCommand]:
+    """The leader's command during the start-up look-round: the operator's, with the yaw stick
+    at look_round_stick until the gyro yaw has turned a full circle (the followers hold: the
+    leader turns about its own centre). Its camera sweeps the followers that watch it, so the
+    layout sees each pair mutually (layout._mutual): every relative heading, hence every
+    follower's place and slot, before the leader first moves. Ends at 2 pi, after
+    look_round_timeout_s, at the operator's first forward or yaw stick, or when another
+    blimp leads."""
+    if lr.phase == "done":
+        return lr, command
+    if f.look_round_stick == 0.0:
+        return replace(lr, phase="done", why="off"), command
+    if lr.leader and leader != lr.leader:
+        return replace(lr, phase="done", why="the lead passed on"), command
+    if abs(command.forward) > OVERRIDE_STICK or abs(command.yaw) > OVERRIDE_STICK:
+        return replace(lr, leader=leader, phase="done", why="the operator flies"), command
+    if yaw_rad is None:
+        return replace(lr, leader=leader), command
+    if lr.phase == "pending":
+        lr = replace(lr, leader=leader, phase="turning", last_yaw_rad=yaw_rad, since_s=t_s)
+    turned = lr.turned_rad + abs(wrap(yaw_rad - lr.last_yaw_rad))
+    lr = replace(lr, turned_rad=turned, last_yaw_rad=yaw_rad)
+    if turned >= 2.0 * math.pi:
+        return replace(lr, phase="done", why="once round"), command
+    if t_s - lr.since_s > f.look_round_timeout_s:
+        return replace(lr, phase="done", why="timed out"), command
+    return lr, replace(command, yaw=f.look_round_stick)
 
 
 def leader_state(state: SlotState, t_s: float) -> SlotState:
@@ -80,7 +271,7 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
             follower, dt = FollowerState(), 0.0          # fresh loops for a new target
         inputs = FollowerInputs(track, inp.own_height_m, inp.own_pitch_rad, inp.target_height_m)
         follower, sp = follower_step(follower, gains, formation, sysid, inputs, dt,
-                                     inp.slot_bearing_rad)
+                                     inp.slot_bearing_rad, inp.slot_range_m)
         return replace(state, follower=follower, following=target, search_height_m=None,
                        search_since_s=None), sp
     # Search level with whom it follows (its telemetry), else at the height where the search

@@ -361,6 +361,9 @@ class SwarmLayout:
             if self._heading_known(o) and self.placed[o] and self.placed[t]:
                 self._update_bearing(m, yaw_o)
             return
+        if self._heading_known(o) and not self.placed[o] and self._position_known(t):
+            self._place_observer(m, yaw_o)   # its heading known (a cue), the target placed
+            return
         if self._heading_known(o) and self.placed[o]:
             if not self.placed[t] and t != self.ref:
                 self._place_target(m, yaw_o)
@@ -540,6 +543,22 @@ class SwarmLayout:
                + lever**2 * sb2 * np.outer(perp, perp))
         self._set_block(m.target, pos, cov)
 
+    def _place_observer(self, m: _Sighting, yaw_o: float) -> None:
+        """An observer of known heading sees a placed t: p_o = p_t - a dir(h_o) - d dir(h_o +
+        psi)."""
+        tn, te, _ = self._blocks(m.target)
+        _, _, ob = self._blocks(m.observer)
+        x, P = self.ekf.x, self.ekf.P
+        h = yaw_o + x[ob, 0]
+        u = _dir(h + m.bearing_rad)
+        perp = np.array([-u[1], u[0]])
+        pos = np.array([x[tn, 0], x[te, 0]]) - self.ahead[m.observer] * _dir(h) \
+            - m.distance_m * u
+        lever = m.distance_m + self.ahead[m.observer]
+        cov = (P[tn:tn + 2, tn:tn + 2] + m.distance_sigma_m**2 * np.outer(u, u)
+               + lever**2 * (m.bearing_sigma_rad**2 + P[ob, ob]) * np.outer(perp, perp))
+        self._set_block(m.observer, pos, cov)
+
     def _init_heading(self, m: _Sighting, yaw_o: float) -> None:
         """o and t at known positions, o sees t at psi: p_t - p_o = Rot(h_o) W, with W =
         (a + d cos psi, d sin psi) in o's body frame, so h_o = angle(p_t - p_o) - angle(W)."""
@@ -572,33 +591,35 @@ class SwarmLayout:
         T = self.ahead[m.observer] * _dir(0.0) + m.distance_m * _dir(m.bearing_rad)
         W = self.ahead[m.target] * _dir(0.0) + back.distance_m * _dir(back.bearing_rad)
         h = math.atan2(-T[1], -T[0]) - math.atan2(W[1], W[0])
-        _, _, ob = self._blocks(m.observer)
-        _, _, tb = self._blocks(m.target)
+        if self._relative_heading(m.target, m.observer, wrap(h - (yaw_t - yaw_o)),
+                                  self.p.mutual_sigma_rad**2, (-m.observer, -m.target)):
+            self.counts["mutual"] += 1
+
+    def _relative_heading(self, t: int, o: int, z_rad: float, var: float,
+                          key: tuple[int, int]) -> bool:
+        """A measurement z_rad of b_t - b_o (variance var): where one of the two offsets is
+        unknown it is set from the other (not a linearised update from "anything"), else a
+        gated EKF update. True when applied."""
+        _, _, ob = self._blocks(o)
+        _, _, tb = self._blocks(t)
         x, P = self.ekf.x, self.ekf.P
         H = np.zeros((1, len(x)))
         H[0, tb], H[0, ob] = 1.0, -1.0
-        z = np.array([[wrap(h - (yaw_t - yaw_o))]])
+        z = np.array([[z_rad]])
         hx = H @ x
-        R = np.array([[self.p.mutual_sigma_rad**2]])
-        if P[tb, tb] >= UNKNOWN_SIGMA_RAD**2 / 4 and P[ob, ob] < UNKNOWN_SIGMA_RAD**2 / 4:
-            # first relative heading of t: set it, not a linearised update from "anything"
-            P[tb, :] = 0.0
-            P[:, tb] = 0.0
-            P[tb, tb] = R[0, 0] + P[ob, ob]
-            x[tb, 0] = wrap(x[ob, 0] + z[0, 0])
-            self.counts["mutual"] += 1
-            return
-        if P[ob, ob] >= UNKNOWN_SIGMA_RAD**2 / 4 and P[tb, tb] < UNKNOWN_SIGMA_RAD**2 / 4:
-            P[ob, :] = 0.0
-            P[:, ob] = 0.0
-            P[ob, ob] = R[0, 0] + P[tb, tb]
-            x[ob, 0] = wrap(x[tb, 0] - z[0, 0])
-            self.counts["mutual"] += 1
-            return
-        key = (-m.observer, -m.target)
+        R = np.array([[var]])
+        for unknown, known, sign in ((tb, ob, 1.0), (ob, tb, -1.0)):
+            if P[unknown, unknown] >= UNKNOWN_SIGMA_RAD**2 / 4 \
+                    and P[known, known] < UNKNOWN_SIGMA_RAD**2 / 4:
+                P[unknown, :] = 0.0
+                P[:, unknown] = 0.0
+                P[unknown, unknown] = var + P[known, known]
+                x[unknown, 0] = wrap(x[known, 0] + sign * z_rad)
+                return True
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, key, (0,)):
             self._ekf_update(z, R, H, hx, (0,))
-            self.counts["mutual"] += 1
+            return True
+        return False
 
     # -- re-expressing the state in another blimp's frame ------------------------------------
 

@@ -87,20 +87,128 @@ def test_a_new_target_gets_fresh_loops():
     assert s.following == 3 and s.follower == fresh.follower and sp == sp_fresh
 
 
-SLOT_CASES = [
-    # (case, follows, sysid, slot in units of slot_bearing_rad)
-    ("alone", {1: 0, 2: 1, 3: 2}, 2, 0),            # the only follower of its leader: psi = 0
-    ("first_of_two", {1: 0, 2: 1, 3: 1}, 2, 1),     # right
-    ("second_of_two", {1: 0, 2: 1, 3: 1}, 3, -1),   # left
-    ("third_of_three", {1: 0, 2: 1, 3: 1, 4: 1}, 4, 2),
-]
+AHEAD = 0.4     # the camera's lever ahead of the centre (half the 0.8 m envelope)
 
 
-@pytest.mark.parametrize("case,follows,sysid,slots", SLOT_CASES, ids=[c[0] for c in SLOT_CASES])
-def test_slot_bearing(case, follows, sysid, slots):
-    order = tuple(follows)
-    got = formation.slot_bearing(F, order, follows, sysid, follows[sysid])
-    assert got == pytest.approx(F.psi_setpoint_rad + slots * F.slot_bearing_rad)
+@pytest.mark.parametrize("shape", ["triangle", "line", "column", "wedge"])
+def test_every_shape_gives_distinct_slots_within_the_view(shape):
+    f = replace(F, shape=shape)
+    for n in range(2, 6):
+        slots = formation.shape_slots(f, n)
+        assert len(slots) == n
+        places = [s.position(AHEAD) for s in slots]
+        assert len(set(places)) == n                        # no two followers share a place
+        assert all(abs(s.bearing_rad) <= f.slot_bearing_rad + 1e-12 for s in slots)
+        assert all(s.range_m >= f.d_setpoint_m * math.cos(f.slot_bearing_rad) for s in slots)
+
+
+def test_one_follower_and_the_paper_shape_keep_the_papers_setpoints():
+    assert formation.shape_slots(F, 1) == (formation.Slot(F.d_setpoint_m, F.psi_setpoint_rad),)
+    paper = formation.shape_slots(replace(F, shape="paper"), 3)
+    assert {(s.range_m, s.bearing_rad) for s in paper} == {(1.5, 0.0)}
+
+
+def test_the_default_triangle_has_no_occlusion_up_to_three_followers():
+    for n in (2, 3):
+        assert formation.occluded(formation.shape_slots(F, n), AHEAD) == []
+    # a slot straight behind another on the same sight line is occluded (the check can fail)
+    same_ray = [formation.Slot(1.5, 0.2), formation.Slot(2.4, 0.2)]
+    assert formation.occluded(same_ray, AHEAD) == [(1, 0)]
+    # two followers at 1.5 m on +-0.25 rad: 2 x 1.5 x sin 0.25 = 0.74 m apart (aligned)
+    (x0, y0), (x1, y1) = (s.position(AHEAD) for s in formation.shape_slots(F, 2))
+    assert math.hypot(x1 - x0, y1 - y0) == pytest.approx(2 * 1.5 * math.sin(0.25))
+    assert y0 < 0 < y1            # +bearing (leader to the right in its camera): the left slot
+
+
+def test_slots_are_assigned_by_least_distance_and_unplaced_ones_fill_in_order():
+    slots = formation.shape_slots(F, 2)
+    left, right = (s.position(AHEAD) for s in slots)
+    # blimp 2 is on the right, blimp 3 on the left: each takes the slot on its side
+    got = formation.assign_slots(slots, (2, 3), AHEAD, {2: right, 3: left})
+    assert got == {2: 1, 3: 0}
+    assert formation.assignment_cost(got, slots, AHEAD, {2: right, 3: left}) == 0.0
+    # nobody placed: swarm order; one placed: it chooses, the other takes what is left
+    assert formation.assign_slots(slots, (2, 3), AHEAD, {}) == {2: 0, 3: 1}
+    assert formation.assign_slots(slots, (2, 3), AHEAD, {3: right}) == {3: 1, 2: 0}
+
+
+def estimate(sysid, x, y, heading=0.0, observable=True):
+    import numpy as np
+    from groundstation.layout import BlimpEstimate
+    return BlimpEstimate(sysid, x, y, heading, 1.2, np.eye(3) * 0.01, 0.01, True, observable,
+                         0.1, 0.1)
+
+
+def test_slot_command_falls_back_without_an_observable_layout():
+    slot = formation.shape_slots(F, 2)[0]
+    for own in (None, estimate(2, -1.0, 0.0, observable=False)):
+        cmd = formation.slot_command(F, slot, AHEAD, own, [])
+        assert (cmd.range_m, cmd.bearing_rad, cmd.mode) == (slot.range_m, slot.bearing_rad,
+                                                              "fallback")
+
+
+def test_slot_keeping_turns_toward_the_slots_side():
+    slot = formation.shape_slots(F, 2)[0]               # the left slot (y < 0)
+    x, y = slot.position(AHEAD)
+    on = formation.slot_command(F, slot, AHEAD, estimate(2, x, y), [])
+    assert on.mode == "slot" and on.bearing_rad == pytest.approx(slot.bearing_rad)
+    # too far right: nose left, so the leader is asked further right in the camera
+    right = formation.slot_command(F, slot, AHEAD, estimate(2, x, y + 0.3), [])
+    assert right.bearing_rad == pytest.approx(slot.bearing_rad + F.slot_gain_rad_per_m * 0.3)
+    far = formation.slot_command(F, slot, AHEAD, estimate(2, x, y + 5.0), [])
+    # at most slot_turn_max_rad, and never past slot_bearing_max_rad (the frame edge)
+    assert far.bearing_rad == pytest.approx(min(slot.bearing_rad + F.slot_turn_max_rad,
+                                                F.slot_bearing_max_rad))
+
+
+def test_separation_backs_off_and_turns_away_and_wins_over_slot_keeping():
+    slot = formation.shape_slots(F, 2)[0]
+    x, y = slot.position(AHEAD)
+    own = estimate(2, x, y)
+    # another follower 0.5 m to its right, level: inside the 0.5 m hull-to-hull margin
+    cmd = formation.slot_command(F, slot, AHEAD, own, [own, estimate(3, x, y + 0.5)])
+    assert cmd.mode == "separating"
+    assert slot.range_m < cmd.range_m <= slot.range_m + F.separation_range_m
+    assert cmd.bearing_rad > slot.bearing_rad           # nose left: away from it
+    # one well behind it: it turns away, the one behind backs off (not this one)
+    behind = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x - 1.0, y + 0.2)])
+    assert behind.mode == "separating" and behind.range_m == slot.range_m
+    # far enough apart: slot keeping
+    clear = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x, y + 1.0)])
+    assert clear.mode == "slot"
+    # an unplaced blimp is not pushed against
+    ghost = replace(estimate(3, x, y + 0.3), placed=False)
+    assert formation.slot_command(F, slot, AHEAD, own, [ghost]).mode == "slot"
+
+
+def test_look_round_turns_once_round_then_hands_back():
+    from groundstation.pilot import OperatorCommand
+    lr, yaw, t = formation.LookRound(), 0.3, 0.0
+    lr, cmd = formation.look_round_step(lr, F, 1, None, OperatorCommand(vertical=0.2), t)
+    assert lr.phase == "pending" and cmd.yaw == 0.0          # no yaw yet: nothing to count
+    turns = 0
+    while lr.phase != "done":
+        lr, cmd = formation.look_round_step(lr, F, 1, yaw, OperatorCommand(vertical=0.2), t)
+        if lr.phase == "turning":
+            assert cmd.yaw == F.look_round_stick and cmd.vertical == 0.2
+            turns += 1
+        yaw, t = formation.wrap(yaw + 0.1), t + 0.05
+    assert lr.why == "once round" and lr.turned_rad >= 2 * math.pi and turns >= 62
+    lr2, cmd = formation.look_round_step(lr, F, 1, yaw, OperatorCommand(), t)
+    assert lr2 == lr and cmd.yaw == 0.0
+
+
+@pytest.mark.parametrize("why,leader,command", [
+    ("the operator flies", 1, {"forward": 0.3}),
+    ("the operator flies", 1, {"yaw": -0.2}),
+    ("the lead passed on", 2, {}),
+])
+def test_look_round_ends_at_a_stick_or_a_new_leader(why, leader, command):
+    from groundstation.pilot import OperatorCommand
+    lr, _ = formation.look_round_step(formation.LookRound(), F, 1, 0.0, OperatorCommand(), 0.0)
+    lr, cmd = formation.look_round_step(lr, F, leader, 0.1, OperatorCommand(**command), 0.05)
+    assert lr.phase == "done" and lr.why == why
+    assert cmd == OperatorCommand(**command)
 
 
 @pytest.mark.parametrize("strict", [True, False])
