@@ -110,8 +110,16 @@ def course(v: Variant, room_length_m: float = 12.0, room_width_m: float = 8.0) -
     return Course(pts[0], h0, pts[1:])
 
 
+class FormationError(ValueError):
+    """The initial formation does not fit the room (a clear error, not a traceback)."""
+
+
+WALL_CLEARANCE_M = 0.6    # an initial position keeps this from every wall
+
+
 def initial_formation(c: Course, followers: int, rng: np.random.Generator,
-                      d_setpoint_m: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+                      d_setpoint_m: float = 1.5, room_length_m: float = 12.0,
+                      room_width_m: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
     """Random initial formation (paper: "we set the initial formation to be random"): the leader
     at the start facing waypoint j; each follower behind it at a random range (0.8 to 1.4 x the
     distance setpoint from its camera) and bearing (+-60 deg off the leader's tail), at least
@@ -120,16 +128,26 @@ def initial_formation(c: Course, followers: int, rng: np.random.Generator,
     h0 = c.heading_rad
     pos = [np.array([c.start_ne[0], c.start_ne[1]])]
     yaw = [h0]
-    for _ in range(followers):
-        for _attempt in range(1000):
-            rng_m = rng.uniform(0.8, 1.4) * d_setpoint_m + 0.41
-            off = rng.uniform(-math.radians(60), math.radians(60))
+    for k in range(followers):
+        # the first two as the paper's three blimps; each further pair (rank) may stand
+        # farther back and wider, so that six and more fit
+        rank = k // 2
+        for _attempt in range(2000):
+            rng_m = rng.uniform(0.8, 1.4 + 0.35 * rank) * d_setpoint_m + 0.41
+            spread = math.radians(60 + 15 * rank)
+            off = rng.uniform(-spread, spread)
             ang = h0 + math.pi + off
             p = pos[0] + rng_m * np.array([math.cos(ang), math.sin(ang)])
-            if all(np.linalg.norm(p - q) > 1.1 for q in pos):
+            inside = (WALL_CLEARANCE_M <= p[0] <= room_length_m - WALL_CLEARANCE_M
+                      and WALL_CLEARANCE_M <= p[1] <= room_width_m - WALL_CLEARANCE_M)
+            if inside and all(np.linalg.norm(p - q) > 1.1 for q in pos):
                 break
         else:
-            raise RuntimeError("no room for the initial formation")
+            raise FormationError(
+                f"no room for the initial formation of {followers} followers: follower "
+                f"{k + 1} found no place 1.1 m from the others and {WALL_CLEARANCE_M:g} m from "
+                f"the walls of the {room_length_m:g} m x {room_width_m:g} m room (fewer "
+                f"followers, or a course with more room behind its start)")
         to_leader = math.atan2(pos[0][1] - p[1], pos[0][0] - p[0])
         pos.append(p)
         yaw.append(to_leader + rng.uniform(-math.radians(20), math.radians(20)))
@@ -255,6 +273,10 @@ def _recorders(spec: TrialSpec, world):
             TrialTruthLog(folder / f"{spec.name}.truth.csv", world))
 
 
+def _formation_rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, 7]))
+
+
 def run_trial(spec: TrialSpec) -> TrialResult:
     """One lockstep trial: World (firmware in the loop) + the ground station's Pipeline."""
     from sitl.lockstep import LockstepSession
@@ -262,8 +284,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     wall0 = time.perf_counter()
     v = spec.variant
     c = course(v)
-    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, 7]))
-    start_pos, start_yaw = initial_formation(c, v.followers, rng)
+    start_pos, start_yaw = initial_formation(c, v.followers, _formation_rng(spec.seed))
     cfg = _config(v)
     pilot = make_pilot(c, spec.switch, v)
     with _world(spec, start_pos, start_yaw) as world:
@@ -745,12 +766,14 @@ def main(argv: Iterable[str] | None = None) -> int:
     if args.trials < 1 or not 1 <= v.followers <= 11:
         print("blimp-sitl experiment: --trials >= 1 and --followers in 1..11", file=sys.stderr)
         return 2
+    specs = specs_for(args.trials, args.seed, args.switch, v)
     try:
-        course(v)
+        c = course(v)
+        for spec in specs:              # every seed's formation placed before any trial runs
+            initial_formation(c, v.followers, _formation_rng(spec.seed))
     except ValueError as exc:
         print(f"blimp-sitl experiment: {exc}", file=sys.stderr)
         return 2
-    specs = specs_for(args.trials, args.seed, args.switch, v)
     if args.tlog:
         specs = [replace(s, record_dir=str(Path(args.out))) for s in specs]
     where = (f"cluster {args.cluster}" if args.cluster

@@ -203,6 +203,9 @@ class StateBuilder:
             "sysid": sysid, "colour": self.colours[sysid], "role": role.name.lower(),
             "follows": target, "leader": role is Role.LEADER,
             "pending": swarm.pending == sysid,
+            # formation.py: "slot" / "separating" from the layout, "fallback" without it
+            "slot_mode": st.slot_mode or None,
+            "look_round": role is Role.LEADER and p.look_round.phase == "turning",
             "search_s": None if since is None else _r(max(0.0, now - since), 1),
             "track": None if est is None else {
                 "distance_m": _r(est.distance_m), "bearing_rad": _r(est.bearing_rad),

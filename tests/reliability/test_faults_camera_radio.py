@@ -269,17 +269,14 @@ def test_follower_camera_fault_it_searches_operator_alerted_rest_keep_formation(
     assert all(s.roles[2] == Role.FOLLOWER and s.follows[2] == 1 for s in f.samples)
 
 
-@pytest.mark.xfail(strict=True, reason="a follower searching in place beside its mate can "
-                   "touch it: nothing keeps followers apart yet (the formation issue: "
-                   "separation from a swarm layout)")
 @pytest.mark.parametrize("mode", [c[0] for c in CAMERA_CASES])
 def test_follower_camera_fault_leaves_the_other_follower_undisturbed(baseline, mode):
     """Nothing couples the followers but contact (and occlusion), so while blimp 3's camera is
     out, blimp 2 should fly as in the no-fault flight of the same seed: the same distance error,
-    and no contact. Measured (seed 1, both modes): blimp 3's 10 s search brings it against
-    blimp 2, which it touches at 17.99 s; blimp 2's distance error RMS 0.102 m against 0.093 m
-    without the fault (other noise draws of its camera give 0.072-0.096 m: the comparison
-    tells flights apart). Until the ground station keeps followers apart this fails."""
+    and no contact. Before the formation's slots, look-round and separation (formation.py),
+    blimp 3's 10 s search brought it against blimp 2 (a touch at 17.99 s; blimp 2's distance
+    error RMS 0.102 m against 0.093 m without the fault; other noise draws of its camera give
+    0.072-0.096 m: the comparison tells flights apart): this was a strict xfail until then."""
     f = fly(camera_faults=[(FAULT_T0, 3, mode), (FAULT_T1, 3, None)])
     assert distance_rms(f, 2, SETTLE_S) == pytest.approx(distance_rms(baseline, 2, SETTLE_S),
                                                          abs=0.005)

@@ -146,8 +146,11 @@ function setHtml(t, key, el, html) {
 }
 
 function roleText(b) {
-  if (b.role === "leader") return "LEADER";
-  if (b.role === "follower") return `follows ${b.follows}`;
+  if (b.role === "leader") return b.look_round ? "LEADER (look-round)" : "LEADER";
+  if (b.role === "follower") {
+    const how = { slot: "at its slot", separating: "keeping apart", fallback: "distance/bearing only" }[b.slot_mode];
+    return `follows ${b.follows}` + (how ? ` (${how})` : "");
+  }
   if (b.role === "searching") return `searching for ${b.follows}`;
   return b.role;
 }
