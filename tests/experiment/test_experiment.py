@@ -65,6 +65,25 @@ def test_initial_formation_is_random_seeded_and_behind_the_leader():
     assert np.linalg.norm(pos[1, :2] - pos[2, :2]) > 1.1
 
 
+@pytest.mark.parametrize("followers", [3, 5])
+def test_initial_formation_places_four_and_six_blimps_for_every_seed(followers):
+    # before the wider ranks, 38 of seeds 401-440 could not place six blimps (a RuntimeError)
+    c = ex.course(ex.Variant())
+    for seed in range(401, 441):
+        pos, _ = ex.initial_formation(c, followers, ex._formation_rng(seed))
+        ne = pos[:, :2]
+        d = np.linalg.norm(ne[:, None] - ne[None, :], axis=2)[np.triu_indices(followers + 1, 1)]
+        assert d.min() > 1.1
+        assert (ne >= ex.WALL_CLEARANCE_M).all() and (ne[:, 0] <= 12.0 - ex.WALL_CLEARANCE_M).all()
+        assert (ne[:, 1] <= 8.0 - ex.WALL_CLEARANCE_M).all()
+
+
+def test_an_initial_formation_that_does_not_fit_is_a_clear_error():
+    c = ex.course(ex.Variant())
+    with pytest.raises(ex.FormationError, match="no room for the initial formation of 11"):
+        ex.initial_formation(c, 11, ex._formation_rng(1), room_length_m=7.0, room_width_m=4.0)
+
+
 def test_paired_specs_use_the_same_seeds():
     specs = ex.specs_for(3, 10, "both", ex.Variant())
     assert [(s.seed, s.switch) for s in specs] == [(10, True), (11, True), (12, True),

@@ -91,6 +91,11 @@ ERROR_CASES = [
     # a required key missing: the line of its table
     ("missing_camera", ('camera = "http://10.0.0.11:81/stream"\n', ""), 10, "blimp[0].camera",
      "missing"),
+    # a formation shape that does not exist
+    ("unknown_shape", ("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\nshape = "circle"'), 6,
+     "formation.shape", "triangle, line, column, wedge, paper"),
+    ("shape_not_text", ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nshape = 3"), 6,
+     "formation.shape", ""),
     # a TOML syntax error keeps the parser's line
     ("syntax", ("sysid = 1", "sysid = = 1"), 11, "<syntax>", ""),
 ]
@@ -107,6 +112,12 @@ def test_errors_name_file_line_and_key(name, edit, line, key, words):
     assert (err.file, err.line, err.key) == ("swarm.toml", line, key), str(err)
     assert words in err.message
     assert str(err).startswith(f"swarm.toml:{line}: {key}: ")
+
+
+def test_a_shape_is_read_and_the_default_is_the_triangle():
+    assert parse_swarm(GOOD, "swarm.toml").formation.shape == "triangle"
+    text = GOOD.replace("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\nshape = "wedge"')
+    assert parse_swarm(text, "swarm.toml").formation.shape == "wedge"
 
 
 def test_missing_file_names_it(tmp_path):
