@@ -145,8 +145,10 @@ class Pipeline:
         # slots: per target, its followers -> slot index (formation.assign_slots)
         self.slots: dict[int, dict[int, int]] = {}
         self.look_round = formation.LookRound()     # the start-up look-round (formation.py)
-        self._slot_key: dict[int, tuple] = {}
+        self._slot_key: dict[int, tuple] = {}        # per target: (leader, its followers)
         self._next_assign_s: dict[int, float] = {}
+        self._assigned_at: dict[int, float] = {}      # per target: the step it was done at
+        self._shape: dict[int, tuple[formation.Slot, ...]] = {}
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -322,20 +324,27 @@ class Pipeline:
         return sp
 
     def slot_for(self, sysid: int, target: int, t_s: float) -> formation.Slot:
-        """This follower's slot among whoever follows target (formation.shape_slots), assigned
-        by formation.assign_slots: afresh when the leader or its followers change, and each
-        second where the layout places them, taken only when it cuts the summed squared
-        distance to the slots by over REASSIGN_GAIN_M2 (no flapping)."""
-        f = self.cfg.formation
+        """This follower's slot among whoever follows target (formation.shape_slots); the
+        assignment is brought up to date once per target and time (_assign_slots)."""
+        if self._assigned_at.get(target) != t_s:
+            self._assign_slots(target, t_s)
+        return self._shape[target][self.slots[target].get(sysid, 0)]
+
+    def _assign_slots(self, target: int, t_s: float) -> None:
+        """formation.assign_slots for target's followers: afresh when the leader or its
+        followers change, and each second where the layout places them, taken only when it
+        cuts the summed squared distance to the slots by over REASSIGN_GAIN_M2 (no flapping).
+        Places are the layout's, in the leader's frame: for the leader's followers only."""
+        self._assigned_at[target] = t_s
         mates = tuple(s for s in self.cfg.order if s != target and self.swarm.follows(s) == target)
-        slots = formation.shape_slots(f, len(mates))
-        ahead = self.ahead[sysid]
-        key = (self.swarm.leader, mates)
+        slots = self._shape[target] = formation.shape_slots(self.cfg.formation, len(mates))
+        ahead = self.ahead[mates[0]] if mates else 0.0
         est = self._layout_now
-        places = {} if est is None else {
-            s: (est.blimps[s].x_m, est.blimps[s].y_m) for s in mates
-            if s in est.blimps and est.blimps[s].observable} if target == self.swarm.leader \
-            else {}
+        places = {}
+        if est is not None and target == self.swarm.leader:
+            places = {s: (est.blimps[s].x_m, est.blimps[s].y_m) for s in mates
+                      if s in est.blimps and est.blimps[s].observable}
+        key = (self.swarm.leader, mates)
         if self._slot_key.get(target) != key:
             self._slot_key[target] = key
             self.slots[target] = formation.assign_slots(slots, mates, ahead, places)
@@ -347,7 +356,6 @@ class Pipeline:
             if (formation.assignment_cost(now, slots, ahead, places)
                     - formation.assignment_cost(new, slots, ahead, places) > REASSIGN_GAIN_M2):
                 self.slots[target] = new
-        return slots[self.slots[target].get(sysid, 0)]
 
     def slot_bearing(self, sysid: int, target: int) -> float:
         """psi_setpoint of eq (8) at this follower's slot, before slot keeping."""

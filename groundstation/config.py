@@ -73,9 +73,10 @@ SHAPES = ("triangle", "line", "column", "wedge", "paper")
 class Formation:
     d_setpoint_m: float = 1.5           # paper: d_setpoint = 1.5 m
     psi_setpoint_rad: float = 0.0       # paper: psi_setpoint = 0
-    # Beyond the paper: with two or more followers of one leader, each gets a bearing slot
-    # (+s, -s, +2s, ...) so that they trail it side by side instead of converging on the same
-    # point behind it (and bumping). 0 gives the paper's psi_setpoint for every follower.
+    # Beyond the paper: with two or more followers of one leader, each flies a slot of the
+    # shape below, within +-slot_bearing_rad in its camera, so that they trail it side by side
+    # instead of converging on the same point behind it (and bumping). 0 gives the paper's
+    # psi_setpoint for every follower.
     slot_bearing_rad: float = 0.25
     # The formation's shape (formation.py SHAPES): the slots in the leader's frame, each a range
     # and a bearing of the leader as the follower sees it flying the leader's heading.

@@ -14,7 +14,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
-from groundstation.config import SHAPES, Formation, Gains
+from groundstation.config import DEFAULT_ENVELOPE_LENGTH_M, SHAPES, Formation, Gains
 from groundstation.control import (
     FollowerInputs,
     FollowerState,
@@ -54,8 +54,8 @@ class SlotInputs:
     slot_range_m: float | None = None  # d_setpoint of eq (5) at the slot (None: the paper's)
 
 
-HULL_LENGTH_M = 0.8        # the envelope's length and diameter (separation's ellipse)
-HULL_DIAMETER_M = 0.4
+HULL_LENGTH_M = DEFAULT_ENVELOPE_LENGTH_M   # the envelope's length and diameter (the
+HULL_DIAMETER_M = 0.4                       # separation ellipse, the occlusion check)
 
 
 @dataclass(frozen=True)

@@ -530,34 +530,34 @@ class SwarmLayout:
 
     def _place_target(self, m: _Sighting, yaw_o: float) -> None:
         """An observer of known pose sees t: t = p_o + a dir(h_o) + d dir(h_o + psi)."""
-        on, oe, ob = self._blocks(m.observer)
+        on, oe, _ = self._blocks(m.observer)
         x, P = self.ekf.x, self.ekf.P
-        h = yaw_o + x[ob, 0]
-        po = np.array([x[on, 0], x[oe, 0]])
-        u = _dir(h + m.bearing_rad)
-        perp = np.array([-u[1], u[0]])
-        pos = po + self.ahead[m.observer] * _dir(h) + m.distance_m * u
-        lever = m.distance_m + self.ahead[m.observer]
-        sb2 = m.bearing_sigma_rad**2 + P[ob, ob]
-        cov = (P[on:on + 2, on:on + 2] + m.distance_sigma_m**2 * np.outer(u, u)
-               + lever**2 * sb2 * np.outer(perp, perp))
-        self._set_block(m.target, pos, cov)
+        arm, ray, range_cov, bearing_cov = self._sighting_spread(m, yaw_o)
+        pos = np.array([x[on, 0], x[oe, 0]]) + arm + ray
+        self._set_block(m.target, pos, P[on:on + 2, on:on + 2] + range_cov + bearing_cov)
 
     def _place_observer(self, m: _Sighting, yaw_o: float) -> None:
         """An observer of known heading sees a placed t: p_o = p_t - a dir(h_o) - d dir(h_o +
         psi)."""
         tn, te, _ = self._blocks(m.target)
-        _, _, ob = self._blocks(m.observer)
         x, P = self.ekf.x, self.ekf.P
-        h = yaw_o + x[ob, 0]
+        arm, ray, range_cov, bearing_cov = self._sighting_spread(m, yaw_o)
+        pos = np.array([x[tn, 0], x[te, 0]]) - arm - ray
+        self._set_block(m.observer, pos, P[tn:tn + 2, tn:tn + 2] + range_cov + bearing_cov)
+
+    def _sighting_spread(self, m: _Sighting, yaw_o: float) -> tuple[np.ndarray, ...]:
+        """A sighting by an observer of known heading h_o: the target's centre relative to the
+        observer's is a_o dir(h_o) + d dir(h_o + psi) (the camera's lever, the ray); that
+        vector's covariance from the range, and from the bearing and the heading (the
+        positions' own not included)."""
+        _, _, ob = self._blocks(m.observer)
+        h = yaw_o + self.ekf.x[ob, 0]
         u = _dir(h + m.bearing_rad)
         perp = np.array([-u[1], u[0]])
-        pos = np.array([x[tn, 0], x[te, 0]]) - self.ahead[m.observer] * _dir(h) \
-            - m.distance_m * u
-        lever = m.distance_m + self.ahead[m.observer]
-        cov = (P[tn:tn + 2, tn:tn + 2] + m.distance_sigma_m**2 * np.outer(u, u)
-               + lever**2 * (m.bearing_sigma_rad**2 + P[ob, ob]) * np.outer(perp, perp))
-        self._set_block(m.observer, pos, cov)
+        arm = m.distance_m + self.ahead[m.observer]
+        return (self.ahead[m.observer] * _dir(h), m.distance_m * u,
+                m.distance_sigma_m**2 * np.outer(u, u),
+                arm**2 * (m.bearing_sigma_rad**2 + self.ekf.P[ob, ob]) * np.outer(perp, perp))
 
     def _init_heading(self, m: _Sighting, yaw_o: float) -> None:
         """o and t at known positions, o sees t at psi: p_t - p_o = Rot(h_o) W, with W =
