@@ -8,6 +8,7 @@ what the detector would give; no simulator.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -237,3 +238,30 @@ def test_gyro_drift_is_followed_by_repeated_mutual_sightings():
         feed(lay, poses, offsets, [(1, 2), (2, 1)], float(k), k + 1.0)
     est = lay.estimate(40.0)[2]
     assert wrap(est.heading_rad - math.pi) == pytest.approx(0.0, abs=math.radians(1))
+
+
+def test_a_clipped_bearing_keeps_a_known_layout_but_cannot_pin_it():
+    # 2 faces the leader 0.9 m away; both see each other for 2 s: 2 is known. Then only 2's
+    # camera sees the leader, cut by the frame edge: the visible part's centroid lies inward
+    # of the centre by a bias that grows as the leader leaves the view, here 0 -> 0.4 rad in
+    # 3 s (measured in SITL: +0.366 rad read throughout while the truth went +0.35 -> +0.77).
+    # Those bearings must not drag 2 round the leader: each has at least the leader's half
+    # length as sigma at the predicted range (with the outline's 0.025 rad alone: 0.55 m
+    # dragged).
+    poses = {1: (0.0, 0.0, math.pi), 2: (-0.9 - 2 * AHEAD, 0.0, 0.0)}
+    lay = layout((1, 2))
+    offsets = {1: 0.4, 2: -1.1}
+    feed(lay, poses, offsets, [(1, 2), (2, 1)], 0.0, 2.0)
+    want = in_leader_frame(poses, 2)
+    assert lay.estimate(2.0)[2].observable
+    t = 2.0
+    while t < 5.0:
+        t += 1 / 30
+        for s in poses:
+            lay.on_telemetry(s, t, wrap(poses[s][2] - offsets[s]), 0.0, 1.2)
+        d = detection(poses[2], poses[1], 1)
+        shift = CAL.focal_px * math.tan(0.4 * (t - 2.0) / 3.0)
+        lay.on_detections(2, t, [replace(d, centre_px=(d.centre_px[0] + shift, d.centre_px[1]),
+                                         clipped=True)])
+    after = lay.estimate(t)[2]
+    assert math.hypot(after.x_m - want[0], after.y_m - want[1]) < 0.2
