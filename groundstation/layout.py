@@ -469,19 +469,11 @@ class SwarmLayout:
                 self._lose(m.observer)
 
     def _update_bearing(self, m: _Sighting, yaw_o: float) -> None:
-        """A clipped detection's bearing: the centroid of the part inside the frame, which lies
-        inward of the target's centre by up to the target's half length as seen (measured: a
-        leader leaving the view at 1.6 -> 0.5 m read +0.366 rad throughout while it went from
-        +0.35 to +0.77). Its sigma is therefore at least that half length's angle at the
-        predicted range, atan(a_t / d): it keeps a known layout, it cannot pin it."""
         x = self.ekf.x
         H = self._H_range_bearing(x, m.observer, m.target, yaw_o)[1:]
-        full = self._h_range_bearing(x, m.observer, m.target, yaw_o)
-        hx = full[1:]
+        hx = self._h_range_bearing(x, m.observer, m.target, yaw_o)[1:]
         z = np.array([[m.bearing_rad]])
-        sigma = max(m.bearing_sigma_rad,
-                    math.atan2(self.ahead.get(m.target, 0.0), max(float(full[0, 0]), 1e-3)))
-        R = np.array([[sigma**2]])
+        R = np.array([[m.bearing_sigma_rad**2]])
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (m.observer, m.target), (0,)):
             self._ekf_update(z, R, H, hx, (0,))
 

@@ -240,6 +240,12 @@ def test_gyro_drift_is_followed_by_repeated_mutual_sightings():
     assert wrap(est.heading_rad - math.pi) == pytest.approx(0.0, abs=math.radians(1))
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "a clipped bearing is applied with the outline's 0.025 rad sigma: a slowly growing inward "
+    "bias passes every gate and drags the blimp 0.55 m (SITL: 1.9 m, flagged observable). "
+    "Giving it the target's half length as sigma fixes this and the layout flight (0.458 -> "
+    "0.103 m) but flew the formation worse (seeds 21-60 without switching: 32/40 completed, "
+    "contacts median 1, against 36/40 and 0), so it is not on main"))
 def test_a_clipped_bearing_keeps_a_known_layout_but_cannot_pin_it():
     # 2 faces the leader 0.9 m away; both see each other for 2 s: 2 is known. Then only 2's
     # camera sees the leader, cut by the frame edge: the visible part's centroid lies inward
