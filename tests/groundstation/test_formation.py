@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from groundstation import formation
@@ -16,6 +17,7 @@ from groundstation.app import Pipeline
 from groundstation.config import Formation, Gains, sitl_config
 from groundstation.control import FollowerState, SetpointMode
 from groundstation.estimate import TrackEstimate
+from groundstation.layout import BlimpEstimate
 from groundstation.pilot import OperatorCommand, OperatorOutput
 from groundstation.swarm import AlertKind, Role
 from tests.groundstation.test_app import leader_frame
@@ -133,8 +135,6 @@ def test_slots_are_assigned_by_least_distance_and_unplaced_ones_fill_in_order():
 
 
 def estimate(sysid, x, y, heading=0.0, observable=True):
-    import numpy as np
-    from groundstation.layout import BlimpEstimate
     return BlimpEstimate(sysid, x, y, heading, 1.2, np.eye(3) * 0.01, 0.01, True, observable,
                          0.1, 0.1)
 
@@ -182,7 +182,6 @@ def test_separation_backs_off_and_turns_away_and_wins_over_slot_keeping():
 
 
 def test_look_round_turns_once_round_then_hands_back():
-    from groundstation.pilot import OperatorCommand
     lr, yaw, t = formation.LookRound(), 0.3, 0.0
     lr, cmd = formation.look_round_step(lr, F, 1, None, OperatorCommand(vertical=0.2), t)
     assert lr.phase == "pending" and cmd.yaw == 0.0          # no yaw yet: nothing to count
@@ -204,7 +203,6 @@ def test_look_round_turns_once_round_then_hands_back():
     ("the lead passed on", 2, {}),
 ])
 def test_look_round_ends_at_a_stick_or_a_new_leader(why, leader, command):
-    from groundstation.pilot import OperatorCommand
     lr, _ = formation.look_round_step(formation.LookRound(), F, 1, 0.0, OperatorCommand(), 0.0)
     lr, cmd = formation.look_round_step(lr, F, leader, 0.1, OperatorCommand(**command), 0.05)
     assert lr.phase == "done" and lr.why == why
