@@ -131,18 +131,25 @@ class Airframes:
         self._w_force = w
         self._w_accel = w @ self.mass_inv_t
         self._features = np.zeros((self.n, 64))
+        f = self._features                     # views that _fill_features writes through
+        self._f_outer = f[:, 6:42].reshape(self.n, 6, 6)
+        self._f_abs_u, self._f_abs, self._f_trim = f[:, 42:48], f[:, 48:54], f[:, 57:60]
+        assert np.shares_memory(self._f_outer, f)
         self._symmetric = bool(np.all(self.reverse == 1.0))
 
     def _fill_features(self) -> np.ndarray:
+        """The feature row of every blimp, written in place (each value one product, as the
+        table in _build_tables expects)."""
         f = self._features
         nu = self.nu
         f[:, 0:6] = nu
-        f[:, 6:42] = (nu[:, :, None] * nu[:, None, :]).reshape(self.n, 36)
-        f[:, 42:48] = np.abs(nu[:, 0:1]) * nu
-        f[:, 48:54] = np.abs(nu) * nu
+        np.multiply(nu[:, :, None], nu[:, None, :], out=self._f_outer)
+        a = np.abs(nu)
+        np.multiply(a[:, 0:1], nu, out=self._f_abs_u)
+        np.multiply(a, nu, out=self._f_abs)
         g_body = self.rot[:, 2, :]                           # world down in body axes
         f[:, 54:57] = g_body
-        f[:, 57:60] = self.trim_n[:, None] * g_body
+        np.multiply(self.trim_n[:, None], g_body, out=self._f_trim)
         s = self.rotor_state
         f[:, 60:64] = s if self._symmetric else np.where(s >= 0.0, s, s * self.reverse)
         return f
@@ -159,13 +166,15 @@ class Airframes:
         if self._alpha_dt != dt_s:
             self._alpha = 1.0 - np.exp(-dt_s / self.tau_rotor)
             self._alpha_dt = dt_s
-        self.rotor_state += self._alpha * (self.rotor_cmd - self.rotor_state)
-        self.nu_dot = self._fill_features() @ self._w_accel
+        rs = self.rotor_state
+        rs += self._alpha * (self.rotor_cmd - rs)
+        self.nu_dot = nu_dot = self._fill_features() @ self._w_accel
         nu = self.nu
-        nu += self.nu_dot * dt_s
-        self.p += (self.rot @ nu[:, :3, None])[:, :, 0] * dt_s
-        self.q = quat_integrate(self.q, nu[:, 3:], dt_s)
-        self.rot = quat_to_rotmat(self.q)
+        nu += nu_dot * dt_s
+        rot = self.rot
+        self.p += (rot @ nu[:, :3, None])[:, :, 0] * dt_s
+        self.q = q = quat_integrate(self.q, nu[:, 3:], dt_s)
+        self.rot = quat_to_rotmat(q)
 
     def sync(self) -> None:
         """Recompute derived state after p/q/nu were set from outside (scenarios, collisions)."""

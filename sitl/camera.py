@@ -126,8 +126,10 @@ class Cameras:
 
     def pair_geometry(self, p: np.ndarray, rot: np.ndarray):
         """Batch geometry of every (observer, target) pair with the target fully in front."""
+        return self._pair_geometry(p, rot, *self.camera_poses(p, rot))
+
+    def _pair_geometry(self, p, rot, centres, w2c):
         n = self.n
-        centres, w2c = self.camera_poses(p, rot)
         obs, tgt = np.nonzero(~np.eye(n, dtype=bool))
         t = np.einsum("mij,mj->mi", w2c[obs], p[tgt] - centres[obs])          # (M,3)
         r_ct = w2c[obs] @ rot[tgt]                                             # (M,3,3)
@@ -228,8 +230,8 @@ class Cameras:
 
     def render(self, p: np.ndarray, rot: np.ndarray, which: list[int] | None = None) -> None:
         """Render the frames of every camera (or those in `which`) for the given poses."""
-        obs, tgt, t, r_ct, _ = self.pair_geometry(p, rot)
-        _, w2c = self.camera_poses(p, rot)
+        centres, w2c = self.camera_poses(p, rot)
+        obs, tgt, t, r_ct, _ = self._pair_geometry(p, rot, centres, w2c)
         w, h = self.params.width_px, self.params.height_px
         draws: list[list[tuple]] = [[] for _ in range(self.n)]
         if len(obs):

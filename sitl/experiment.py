@@ -414,11 +414,31 @@ class Progress:
         self.stream.flush()
 
 
-def _init_worker() -> None:
+def _init_worker(firmware_built: bool = False) -> None:
     # one trial is one process: keep numpy/OpenCV from fanning out over the other workers' cores
     import cv2
 
     cv2.setNumThreads(1)
+    if firmware_built:              # run_many ran `make fw-sitl` once for every worker
+        from sitl import firmware
+
+        firmware.assume_built()
+    # the simulator's and the ground station's imports (about 2.4 s, most of it scipy.stats by
+    # way of filterpy) once per worker as it starts, not inside its first trial's wall_s
+    import sitl.lockstep  # noqa: F401
+    import sitl.world  # noqa: F401
+
+
+def _build_firmware() -> bool:
+    """`make fw-sitl` once for a whole campaign (each worker would run it again, 0.3-3 s);
+    False where it fails, so that each trial reports the failure as it did."""
+    from sitl import firmware
+
+    try:
+        firmware.build()
+    except firmware.FirmwareMissing:
+        return False
+    return True
 
 
 def run_many(specs: list, fn: Callable = run_trial, jobs: int | None = None,
@@ -451,7 +471,8 @@ def run_many(specs: list, fn: Callable = run_trial, jobs: int | None = None,
                 bar.step()
         return results
     ctx = multiprocessing.get_context("spawn")  # no forked copies of loaded firmware libraries
-    with ctx.Pool(min(jobs, len(specs)), initializer=_init_worker) as pool:
+    built = fn is run_trial and _build_firmware()
+    with ctx.Pool(min(jobs, len(specs)), initializer=_init_worker, initargs=(built,)) as pool:
         for k, r in pool.imap_unordered(_indexed, [(fn, k, s) for k, s in enumerate(specs)]):
             results[k] = r
             if bar:

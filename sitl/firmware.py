@@ -47,14 +47,29 @@ def build(force: bool = False) -> Path:
     return LIB_PATH
 
 
+def assume_built() -> None:
+    """This process's firmware library was brought up to date by the process that started it
+    (a campaign builds once, then starts its workers): build() skips `make`."""
+    global _built
+    _built = True
+
+
+_entry_points_seen: dict[tuple, list[str]] = {}    # (path, mtime, size) -> what nm found missing
+
+
 def missing_entry_points(path: Path = LIB_PATH) -> list[str]:
-    """Firmware entry points the built library does not define (nm -D), all if none is built."""
+    """Firmware entry points the built library does not define (nm -D), all if none is built.
+    nm runs once per version of the file in a process."""
     if not path.exists():
         return list(ENTRY_POINTS)
-    out = subprocess.run(["nm", "-D", "--defined-only", str(path)], capture_output=True,
-                         text=True).stdout
-    defined = {line.split()[-1] for line in out.splitlines() if line.strip()}
-    return [name for name in ENTRY_POINTS if name not in defined]
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _entry_points_seen:
+        out = subprocess.run(["nm", "-D", "--defined-only", str(path)], capture_output=True,
+                             text=True).stdout
+        defined = {line.split()[-1] for line in out.splitlines() if line.strip()}
+        _entry_points_seen[key] = [name for name in ENTRY_POINTS if name not in defined]
+    return list(_entry_points_seen[key])
 
 
 class FirmwareInstance:

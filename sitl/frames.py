@@ -93,7 +93,8 @@ def quat_integrate(q: np.ndarray, omega_body_rad_s: np.ndarray, dt_s: float) -> 
     h = (0.5 * dt_s) * omega_body_rad_s
     outer = q[..., :, None] * h[..., None, :]
     out = q + outer.reshape(q.shape[:-1] + (12,)) @ _QMUL_VEC
-    return out / np.sqrt((out * out) @ _ONES4)[..., None]
+    out /= np.sqrt((out * out) @ _ONES4)[..., None]
+    return out
 
 
 def body_to_camera(v_body: np.ndarray) -> np.ndarray:

@@ -30,6 +30,7 @@ class Room:
         self.params = params
         self.n = n
         self._in_contact = np.zeros((n, 6), bool)
+        self._in_contact_any = False
         self._pair_contact = np.zeros((n, n), bool)
         self._pair_since_us = np.zeros((n, n), np.int64)
         self.contact_us = np.zeros((n, n), np.int64)   # ended contact time per pair (symmetric)
@@ -46,13 +47,20 @@ class Room:
         events: list[Collision] = []
         if time_us < self._next_check_us:
             return events
-        events = self._walls(af, time_us)
+        # Bounding spheres first: a hull whose sphere (radius _reach_m) is clear of every wall
+        # cannot touch one (every penetration depth is negative), so the exact test runs only
+        # when some sphere reaches a wall or a wall contact has to be ended.
+        gap = self._wall_gap(af)
+        walls = gap <= 0.0 or self._in_contact_any
+        if walls:
+            events = self._walls(af, time_us)
         if af.n > 1:
             events += self._pairs(af, time_us)
         # Clearance: how far any hull's bounding sphere is from a wall or another hull. Nothing
         # can touch before the fastest blimp (plus a 1 m/s margin for its acceleration) closes
         # it, so the next check waits that long: exact contacts, far fewer checks.
-        gap = min(float(np.min(af.p - self._inner_lo)), float(np.min(self._inner_hi - af.p)))
+        if walls or self._pair_contact.any():      # a contact may have moved a hull
+            gap = self._wall_gap(af)
         if af.n > 1:
             d = af.p[:, None, :] - af.p[None, :, :]
             dist2 = np.sum(d * d, axis=2)
@@ -64,6 +72,10 @@ class Room:
         else:
             self._next_check_us = time_us
         return events
+
+    def _wall_gap(self, af: Airframes) -> float:
+        """How far the nearest hull's bounding sphere is from a wall [m] (<= 0: it reaches)."""
+        return min(float(np.min(af.p - self._inner_lo)), float(np.min(self._inner_hi - af.p)))
 
     def _walls(self, af: Airframes, time_us: int) -> list[Collision]:
         a, b, c = af.params.semi_axes_m
@@ -97,6 +109,7 @@ class Room:
                     events.append(Collision(time_us, int(i), SURFACES[s], max(vn, 0.0)))
             af.v = np.einsum("nji,nj->ni", af.rot, vw)
         self._in_contact = contact
+        self._in_contact_any = bool(contact.any())
         return events
 
     def _pairs(self, af: Airframes, time_us: int) -> list[Collision]:
