@@ -75,7 +75,8 @@ def missing_entry_points(path: Path = LIB_PATH) -> list[str]:
 class FirmwareInstance:
     """One blimp's firmware: a private copy of the library and its board API."""
 
-    def __init__(self, lib_path: Path, workdir: Path, index: int, storage_dir: Path | None = None):
+    def __init__(self, lib_path: Path, workdir: Path, index: int, storage_dir: Path | None = None,
+                 inputs: np.ndarray | None = None, outputs: np.ndarray | None = None):
         self.path = workdir / f"libblimpfw_sitl_{index}.so"
         shutil.copyfile(lib_path, self.path)
         lib = ctypes.CDLL(str(self.path))
@@ -99,8 +100,12 @@ class FirmwareInstance:
         lib.param_get.argtypes = [ctypes.c_int]
         lib.param_get.restype = ctypes.c_float
         lib.params_save.restype = ctypes.c_bool
-        self.inputs = np.zeros(IN_COUNT, np.float32)
-        self.outputs = np.zeros(OUT_COUNT, np.float32)
+        # sitl_step's arrays: given (rows of FirmwareSet's (N, COUNT) arrays) or owned
+        self.inputs = np.zeros(IN_COUNT, np.float32) if inputs is None else inputs
+        self.outputs = np.zeros(OUT_COUNT, np.float32) if outputs is None else outputs
+        for a, count in ((self.inputs, IN_COUNT), (self.outputs, OUT_COUNT)):
+            if a.shape != (count,) or a.dtype != np.float32 or not a.flags.c_contiguous:
+                raise ValueError("sitl_step arrays must be contiguous float32 of their count")
         self._in_ptr = self.inputs.ctypes.data
         self._out_ptr = self.outputs.ctypes.data
         self._buf = ctypes.create_string_buffer(16384)
@@ -165,9 +170,14 @@ class FirmwareSet:
             raise FirmwareMissing(f"{path} lacks firmware entry points: {', '.join(missing)}")
         self._tmp = tempfile.TemporaryDirectory(prefix="blimp-sitl-")
         work = Path(self._tmp.name)
+        # every instance's sitl_step inputs and outputs are rows of these: the World fills
+        # and reads all blimps' at once
+        self.inputs = np.zeros((n, IN_COUNT), np.float32)
+        self.outputs = np.zeros((n, OUT_COUNT), np.float32)
         self.instances = [
             FirmwareInstance(path, work, k,
-                             None if storage_root is None else storage_root / f"blimp{k + 1}")
+                             None if storage_root is None else storage_root / f"blimp{k + 1}",
+                             self.inputs[k], self.outputs[k])
             for k in range(n)]
 
     def __len__(self) -> int:

@@ -45,20 +45,22 @@ class Altimeter:
         pos = af.point_world(self.params.position_m)
         height = -pos[:, 2]
         cos_tilt = af.rot[:, 2, 2]          # world-down component of body +z
-        with np.errstate(divide="ignore"):
-            return np.where(cos_tilt > 1e-6, height / np.maximum(cos_tilt, 1e-6), np.inf)
+        # (the divisor is at least 1e-6: no division by zero to silence)
+        return np.where(cos_tilt > 1e-6, height / np.maximum(cos_tilt, 1e-6), np.inf)
 
     def sample(self, af: Airframes) -> tuple[np.ndarray, np.ndarray]:
         """(range [m], valid) each (N,): noisy range; invalid when outside the sensor's range."""
         p = self.params
         true = self.true_range_m(af)
         finite = np.where(np.isfinite(true), true, p.range_max_m * 2)
-        sigma = p.noise_m + p.noise_per_m * np.clip(finite, 0.0, p.range_max_m)
+        # np.clip's value, without its Python wrapper
+        sigma = p.noise_m + p.noise_per_m * np.minimum(np.maximum(finite, 0.0), p.range_max_m)
         meas = finite + self.rng.normal(0.0, 1.0, af.n) * sigma
         valid = (finite >= p.range_min_m) & (finite <= p.range_max_m)
         stuck = np.isfinite(self.stuck_range_m)
-        meas = np.where(stuck, self.stuck_range_m, meas)
-        valid = valid | stuck
+        if stuck.any():
+            meas = np.where(stuck, self.stuck_range_m, meas)
+            valid = valid | stuck
         return np.where(valid, meas, 0.0), valid
 
 

@@ -191,10 +191,13 @@ class World:
 
     def pose(self, k: int) -> dict:
         i = k - 1
-        roll, pitch, yaw = quat_to_euler(self.af.q[i])
-        return {"position_m": self.af.p[i].copy(), "roll_rad": float(roll),
-                "pitch_rad": float(pitch), "yaw_rad": float(yaw),
-                "velocity_m_s": self.af.velocity_world()[i], "rate_rad_s": self.af.w[i].copy()}
+        af = self.af
+        roll, pitch, yaw = quat_to_euler(af.q[i]).tolist()
+        return {"position_m": af.p[i].copy(), "roll_rad": roll, "pitch_rad": pitch,
+                "yaw_rad": yaw,
+                # blimp i's row of af.velocity_world() (matmul computes each row alike)
+                "velocity_m_s": (af.rot[i] @ af.nu[i, :3, None])[:, 0],
+                "rate_rad_s": af.w[i].copy()}
 
     # ---- stepping ----
 
@@ -254,7 +257,19 @@ class World:
             self._bat_v = self.battery.sample()
             while self._next_bat_us <= now:
                 self._next_bat_us += self.battery.period_us
-        cmds = self.af.rotor_cmd                 # the board already clamped them (NaN -> 0)
+        # every blimp's inputs at once (rows of one float32 array; a sample that is not new
+        # leaves the last one in place, as the board expects)
+        x = self.fw.inputs
+        x[:, IN_IMU_NEW] = imu_new
+        if imu_new:
+            x[:, 0:3] = gyro
+            x[:, 3:6] = accel
+        x[:, IN_ALT_NEW] = alt_new
+        if alt_new:
+            x[:, IN_RANGE] = rng
+            x[:, IN_ALT_VALID] = valid
+        x[:, IN_BATTERY] = self._bat_v
+        alt_time_us = self._alt_time_us
         for k, inst in enumerate(self.fw.instances):
             data = self.radios[k].uplink.receive(now)
             if data:
@@ -262,24 +277,18 @@ class World:
             data = self.wired_links[k].uplink.receive(now)
             if data:
                 inst.inject(SERIAL_WIRED, data)
-            x = inst.inputs
-            x[IN_IMU_NEW] = imu_new
-            if imu_new:
-                x[0:3] = gyro[k]
-                x[3:6] = accel[k]
-            x[IN_ALT_NEW] = alt_new
-            if alt_new:
-                x[IN_RANGE] = rng[k]
-                x[IN_ALT_VALID] = valid[k]
-            x[IN_BATTERY] = self._bat_v[k]
-            out = inst.step(now, now, self._alt_time_us)
-            cmds[k] = out[OUT_ROTOR:OUT_ROTOR + 4]
-            if out[OUT_TX_RADIO] > 0:
+            inst.step(now, now, alt_time_us)
+        out = self.fw.outputs
+        self.af.rotor_cmd[:] = out[:, OUT_ROTOR:OUT_ROTOR + 4]   # the board clamped them
+        for k, (tx_radio, tx_wired, reboots) in enumerate(
+                out[:, OUT_TX_RADIO:OUT_REBOOTS + 1].tolist()):
+            inst = self.fw.instances[k]
+            if tx_radio > 0:
                 self.radios[k].downlink.send(now, inst.take(SERIAL_RADIO))
-            if out[OUT_TX_WIRED] > 0:
+            if tx_wired > 0:
                 self.wired_links[k].downlink.send(now, inst.take(SERIAL_WIRED))
-            if int(out[OUT_REBOOTS]) > inst.reboots_seen:
-                inst.reboots_seen = int(out[OUT_REBOOTS])
+            if int(reboots) > inst.reboots_seen:
+                inst.reboots_seen = int(reboots)
                 inst.reboot(now)
         self.fw_period_us = self.fw[0].period_us()
 
