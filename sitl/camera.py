@@ -185,9 +185,10 @@ class Cameras:
             u0, u1 = -(b * v0 + c) / a, -(b * v1 + c) / a
             far = big if a > 0 else -big
             poly = [(u0, v0), (u1, v1), (far, v1), (far, v0)]
-        pts = np.clip(np.array(poly), -big, big)     # fillPoly clips to the image
-        cv2.fillPoly(img, [np.rint(pts * _SCALE).astype(np.int32)], self._floor_bgr,
-                     cv2.LINE_8, _SHIFT)
+        # clipped to +-big (fillPoly clips to the image), in 1/16 px: np.clip and np.rint's
+        # values (round() rounds half to even too), without their per-call cost
+        pts = [[round(min(max(c, -big), big) * _SCALE) for c in pt] for pt in poly]
+        cv2.fillPoly(img, [np.array(pts, np.int32)], self._floor_bgr, cv2.LINE_8, _SHIFT)
 
     def _draw_blimp(self, img, sysid, ell, quads, t, r_ct) -> None:
         color = self.colors.get(sysid, (40, 40, 40))

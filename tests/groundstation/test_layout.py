@@ -271,3 +271,40 @@ def test_a_clipped_bearing_keeps_a_known_layout_but_cannot_pin_it():
                                          clipped=True)])
     after = lay.estimate(t)[2]
     assert math.hypot(after.x_m - want[0], after.y_m - want[1]) < 0.2
+
+
+def test_the_layout_filter_is_filterpys_ekf_bit_for_bit():
+    # layout._Ekf writes out filterpy's ExtendedKalmanFilter predict/update (same numpy and
+    # scipy calls, same order): over a run of random predicts and updates the states match
+    # to the last bit, so the layout flies as it did with filterpy.
+    import numpy as np
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from groundstation.layout import _Ekf
+
+    rng = np.random.default_rng(4)
+    n = 18
+    ours, ref = _Ekf(n), ExtendedKalmanFilter(dim_x=n, dim_z=2)
+    a = rng.normal(size=(n, n))
+    for f in (ours, ref):
+        f.x = np.arange(n, dtype=float)[:, None] * 0.1
+        f.P = a @ a.T + np.eye(n)
+    for step in range(60):
+        F = np.eye(n) + 0.01 * rng.normal(size=(n, n))
+        q = rng.normal(size=(n, n))
+        for f in (ours, ref):
+            f.F, f.Q = F, 1e-3 * q @ q.T
+            f.predict()
+        m = 1 + step % 2
+        H = rng.normal(size=(m, n))
+        hx = H @ ours.x + rng.normal(size=(m, 1)) * 1e-3
+        z = rng.normal(size=(m, 1))
+        R = np.diag(rng.uniform(0.01, 1.0, m))
+
+        def residual(u, v):
+            y = u - v
+            y[-1, 0] = wrap(y[-1, 0])
+            return y
+        ours.update(z, H, hx, R, residual)
+        ref.update(z, lambda _x, H=H: H, lambda _x, hx=hx: hx, R=R, residual=residual)
+        assert np.array_equal(ours.x, ref.x) and np.array_equal(ours.P, ref.P), step

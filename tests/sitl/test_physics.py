@@ -205,3 +205,32 @@ def test_small_steps_add_up_to_the_requested_time(dt_s, calls, expected_us):
     for _ in range(calls):
         w.step(dt_s)
     assert abs(w.time_us - expected_us) <= w.dt_us / 2
+
+
+def test_contacts_found_by_the_culled_checks_are_those_of_a_check_every_step():
+    # The room skips its exact tests while every hull's bounding sphere is clear (of the walls,
+    # of the others): a world checked that way flies bit for bit as one tested at every step.
+    def crash(every_step: bool):
+        w = World(4, seed=3, scenario="line", firmware=False, cameras=False,
+                  params=SimParams(airframe=replace(AF, trim_offset_n=0.01)))
+        # the column's rear three push into the blimps ahead (heavy: they sink to the floor
+        # on the way), the leader turns off towards a wall
+        w.af.set_commands(np.array([[0.6, 0.2, 0.0, 0.0]] + [[0.5, 0.5, 0.0, 0.0]] * 3))
+        if every_step:
+            room = w.room
+
+            def resolve(af, time_us):
+                room._next_check_us = 0             # no clearance schedule
+                room._in_contact_any = True         # never cull the exact wall test
+                return type(room).resolve(room, af, time_us)
+            room.resolve = resolve
+        w.step(12.0)
+        return w
+
+    culled, every = crash(False), crash(True)
+    assert len(every.collisions) > 20                   # walls and pairs, many contacts
+    assert {c.other for c in every.collisions} & {"floor", "ceiling"}
+    assert any(c.other.startswith("blimp") for c in every.collisions)
+    assert culled.collisions == every.collisions
+    np.testing.assert_array_equal(culled.af.p, every.af.p)
+    np.testing.assert_array_equal(culled.af.nu, every.af.nu)
