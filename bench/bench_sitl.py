@@ -1,7 +1,8 @@
 """Real-time factor of the simulator in lockstep (simulated seconds per wall second) for 1, 3 and
-10 blimps, real firmware in the loop, every camera rendering at 30 fps, on one core (issue 4 bar:
->= 20x for 3 blimps, >= 5x for 10), and where the time goes (physics, firmware ticks with sensors
-and radio, cameras, the rest), in milliseconds per simulated second. One result line.
+10 blimps, real firmware in the loop, every camera rendering at 30 fps, on one core (issue 18 bar:
+>= 50x for 3 blimps, goal 100x; issue 4's >= 5x for 10), and where the time goes (physics,
+firmware ticks with sensors and radio, cameras, the rest), in milliseconds per simulated second.
+One result line.
 Times are this process's CPU time (time.process_time: equal to wall time on an idle core, and not
 inflated when other jobs share the machine); the wall-clock factor is printed beside it.
 """
@@ -66,7 +67,7 @@ def main() -> int:
         + " ".join(f"{k} {v:.0f}" for k, v in parts.items()) + ")"
         for n, (r, rw, parts) in results.items())
     print(f"bench_sitl: real-time factor, lockstep, firmware in the loop, cameras 30 fps, 1 core "
-          f"(bar: 3 >= 20x, 10 >= 5x): {rtf} [CPU ms per simulated s]")
+          f"(bar: 3 >= 50x, 10 >= 5x): {rtf} [CPU ms per simulated s]")
     return 0
 
 

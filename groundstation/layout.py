@@ -2,7 +2,8 @@
 height and heading in the current leader's frame, with covariances, from what a ground station
 receives: every camera's detections of every other blimp (range and bearing, paper eqs 2-3),
 each blimp's gyro yaw and altimeter height (BLIMP_STATE) and the frame capture times. One
-extended Kalman filter (filterpy's equations, _Ekf); pure, time passed in. docs/groundstation.md "The swarm layout".
+extended Kalman filter (filterpy's equations, _Ekf); pure, time passed in.
+docs/groundstation.md "The swarm layout".
 """
 
 from __future__ import annotations

@@ -24,7 +24,6 @@ from sitl.firmware import (
     OUT_REBOOTS,
     OUT_ROTOR,
     OUT_TX_RADIO,
-    OUT_TX_WIRED,
     SERIAL_RADIO,
     SERIAL_WIRED,
     FirmwareSet,
