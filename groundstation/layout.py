@@ -2,8 +2,7 @@
 height and heading in the current leader's frame, with covariances, from what a ground station
 receives: every camera's detections of every other blimp (range and bearing, paper eqs 2-3),
 each blimp's gyro yaw and altimeter height (BLIMP_STATE) and the frame capture times. One
-extended Kalman filter (filterpy's equations, _Ekf); pure, time passed in.
-docs/groundstation.md "The swarm layout".
+filterpy extended Kalman filter; pure, time passed in. docs/groundstation.md "The swarm layout".
 """
 
 from __future__ import annotations
@@ -14,8 +13,8 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import ExtendedKalmanFilter
 
 from groundstation.config import Calibration
 from groundstation.estimate import bearing_only, relative_position
@@ -24,33 +23,6 @@ from groundstation.vision import Detection
 NB = 6                     # per blimp: north, east [m], v_north, v_east [m/s], b [rad], b' [rad/s]
 UNKNOWN_SIGMA_RAD = 10.0   # a gyro offset nobody has observed (a flag more than a sigma)
 UNPLACED_SIGMA_M = 50.0    # a position nobody has observed
-
-
-class _Ekf:
-    """filterpy's ExtendedKalmanFilter predict and update, the same numpy and scipy calls in the
-    same order (so the same bits), without its bookkeeping (prior and posterior copies, a deep
-    copy of every measurement): x (n, 1), P, F, Q as filterpy names them; H and h(x) are
-    passed in, as this filter's callers already hold them."""
-
-    def __init__(self, dim_x: int):
-        self.x = np.zeros((dim_x, 1))
-        self.P = np.eye(dim_x)
-        self.F = np.eye(dim_x)
-        self.Q = np.eye(dim_x)
-        self._I = np.eye(dim_x)
-
-    def predict(self) -> None:
-        self.x = np.dot(self.F, self.x) + 0          # filterpy adds dot(B, u) = 0
-        self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
-
-    def update(self, z: np.ndarray, H: np.ndarray, hx: np.ndarray, R: np.ndarray,
-               residual) -> None:
-        PHT = np.dot(self.P, H.T)
-        S = np.dot(H, PHT) + R
-        K = PHT.dot(scipy.linalg.inv(S))
-        self.x = self.x + np.dot(K, residual(z, hx))
-        I_KH = self._I - np.dot(K, H)
-        self.P = np.dot(I_KH, self.P).dot(I_KH.T) + np.dot(K, R).dot(K.T)
 
 
 def wrap(a: float) -> float:
@@ -181,7 +153,7 @@ class SwarmLayout:
         self.p = params or LayoutParams()
         self.ref = leader if leader in self.index else self.order[0]
         n = NB * len(self.order)
-        self.ekf = _Ekf(n)
+        self.ekf = ExtendedKalmanFilter(dim_x=n, dim_z=2)
         self._transitions: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}   # (dt, ref)
         self.ekf.x = np.zeros((n, 1))
         P = np.zeros((n, n))
@@ -463,7 +435,7 @@ class SwarmLayout:
             for r in angle_rows:
                 y[r, 0] = wrap(y[r, 0])
             return y
-        self.ekf.update(z, H, hx, R, residual)
+        self.ekf.update(z, lambda _x: H, lambda _x: hx, R=R, residual=residual)
         self._pin_reference()
         self.counts["applied"] += 1
 
