@@ -126,8 +126,10 @@ class Cameras:
 
     def pair_geometry(self, p: np.ndarray, rot: np.ndarray):
         """Batch geometry of every (observer, target) pair with the target fully in front."""
+        return self._pair_geometry(p, rot, *self.camera_poses(p, rot))
+
+    def _pair_geometry(self, p, rot, centres, w2c):
         n = self.n
-        centres, w2c = self.camera_poses(p, rot)
         obs, tgt = np.nonzero(~np.eye(n, dtype=bool))
         t = np.einsum("mij,mj->mi", w2c[obs], p[tgt] - centres[obs])          # (M,3)
         r_ct = w2c[obs] @ rot[tgt]                                             # (M,3,3)
@@ -183,9 +185,10 @@ class Cameras:
             u0, u1 = -(b * v0 + c) / a, -(b * v1 + c) / a
             far = big if a > 0 else -big
             poly = [(u0, v0), (u1, v1), (far, v1), (far, v0)]
-        pts = np.clip(np.array(poly), -big, big)     # fillPoly clips to the image
-        cv2.fillPoly(img, [np.rint(pts * _SCALE).astype(np.int32)], self._floor_bgr,
-                     cv2.LINE_8, _SHIFT)
+        # clipped to +-big (fillPoly clips to the image), in 1/16 px: np.clip and np.rint's
+        # values (round() rounds half to even too), without their per-call cost
+        pts = [[round(min(max(c, -big), big) * _SCALE) for c in pt] for pt in poly]
+        cv2.fillPoly(img, [np.array(pts, np.int32)], self._floor_bgr, cv2.LINE_8, _SHIFT)
 
     def _draw_blimp(self, img, sysid, ell, quads, t, r_ct) -> None:
         color = self.colors.get(sysid, (40, 40, 40))
@@ -228,8 +231,8 @@ class Cameras:
 
     def render(self, p: np.ndarray, rot: np.ndarray, which: list[int] | None = None) -> None:
         """Render the frames of every camera (or those in `which`) for the given poses."""
-        obs, tgt, t, r_ct, _ = self.pair_geometry(p, rot)
-        _, w2c = self.camera_poses(p, rot)
+        centres, w2c = self.camera_poses(p, rot)
+        obs, tgt, t, r_ct, _ = self._pair_geometry(p, rot, centres, w2c)
         w, h = self.params.width_px, self.params.height_px
         draws: list[list[tuple]] = [[] for _ in range(self.n)]
         if len(obs):

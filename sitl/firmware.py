@@ -47,20 +47,36 @@ def build(force: bool = False) -> Path:
     return LIB_PATH
 
 
+def assume_built() -> None:
+    """This process's firmware library was brought up to date by the process that started it
+    (a campaign builds once, then starts its workers): build() skips `make`."""
+    global _built
+    _built = True
+
+
+_entry_points_seen: dict[tuple, list[str]] = {}    # (path, mtime, size) -> what nm found missing
+
+
 def missing_entry_points(path: Path = LIB_PATH) -> list[str]:
-    """Firmware entry points the built library does not define (nm -D), all if none is built."""
+    """Firmware entry points the built library does not define (nm -D), all if none is built.
+    nm runs once per version of the file in a process."""
     if not path.exists():
         return list(ENTRY_POINTS)
-    out = subprocess.run(["nm", "-D", "--defined-only", str(path)], capture_output=True,
-                         text=True).stdout
-    defined = {line.split()[-1] for line in out.splitlines() if line.strip()}
-    return [name for name in ENTRY_POINTS if name not in defined]
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _entry_points_seen:
+        out = subprocess.run(["nm", "-D", "--defined-only", str(path)], capture_output=True,
+                             text=True).stdout
+        defined = {line.split()[-1] for line in out.splitlines() if line.strip()}
+        _entry_points_seen[key] = [name for name in ENTRY_POINTS if name not in defined]
+    return list(_entry_points_seen[key])
 
 
 class FirmwareInstance:
     """One blimp's firmware: a private copy of the library and its board API."""
 
-    def __init__(self, lib_path: Path, workdir: Path, index: int, storage_dir: Path | None = None):
+    def __init__(self, lib_path: Path, workdir: Path, index: int, storage_dir: Path | None = None,
+                 inputs: np.ndarray | None = None, outputs: np.ndarray | None = None):
         self.path = workdir / f"libblimpfw_sitl_{index}.so"
         shutil.copyfile(lib_path, self.path)
         lib = ctypes.CDLL(str(self.path))
@@ -84,8 +100,12 @@ class FirmwareInstance:
         lib.param_get.argtypes = [ctypes.c_int]
         lib.param_get.restype = ctypes.c_float
         lib.params_save.restype = ctypes.c_bool
-        self.inputs = np.zeros(IN_COUNT, np.float32)
-        self.outputs = np.zeros(OUT_COUNT, np.float32)
+        # sitl_step's arrays: given (rows of FirmwareSet's (N, COUNT) arrays) or owned
+        self.inputs = np.zeros(IN_COUNT, np.float32) if inputs is None else inputs
+        self.outputs = np.zeros(OUT_COUNT, np.float32) if outputs is None else outputs
+        for a, count in ((self.inputs, IN_COUNT), (self.outputs, OUT_COUNT)):
+            if a.shape != (count,) or a.dtype != np.float32 or not a.flags.c_contiguous:
+                raise ValueError("sitl_step arrays must be contiguous float32 of their count")
         self._in_ptr = self.inputs.ctypes.data
         self._out_ptr = self.outputs.ctypes.data
         self._buf = ctypes.create_string_buffer(16384)
@@ -150,9 +170,14 @@ class FirmwareSet:
             raise FirmwareMissing(f"{path} lacks firmware entry points: {', '.join(missing)}")
         self._tmp = tempfile.TemporaryDirectory(prefix="blimp-sitl-")
         work = Path(self._tmp.name)
+        # every instance's sitl_step inputs and outputs are rows of these: the World fills
+        # and reads all blimps' at once
+        self.inputs = np.zeros((n, IN_COUNT), np.float32)
+        self.outputs = np.zeros((n, OUT_COUNT), np.float32)
         self.instances = [
             FirmwareInstance(path, work, k,
-                             None if storage_root is None else storage_root / f"blimp{k + 1}")
+                             None if storage_root is None else storage_root / f"blimp{k + 1}",
+                             self.inputs[k], self.outputs[k])
             for k in range(n)]
 
     def __len__(self) -> int:
