@@ -6,6 +6,7 @@ id = sysid): l_f is the marker's vertical side, with its own physical size as L0
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import cv2
@@ -20,6 +21,7 @@ MIN_BAND_AREA_PX = 12
 MIN_BAND_HEIGHT_PX = 3
 MIN_PIECE_AREA_PX = 3
 MIN_BAND_FILL = 0.2          # band area / bounding box below this: a crescent
+EDGE_ROWS = 6                # rows above and below a blob's mask that its edge refinement reads
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,34 @@ def _hue_mask(hsv: np.ndarray, identity: Identity) -> np.ndarray:
                           cv2.inRange(hsv, (0, s, v), (hi, 255, 255)))
 
 
+def strong_table(sat_min: int, val_min: int) -> np.ndarray | None:
+    """t[V] such that a pixel's HSV has S >= sat_min and V >= val_min exactly when
+    t[max(B, G, R)] > min(B, G, R). OpenCV's 8-bit saturation is a rising function of V and
+    max - min alone, so this holds for every colour (tests/groundstation/test_vision_identity.py
+    checks all 2^24); t is read off OpenCV's own conversion. None when the floors are so low
+    that a grey pixel passes (no cheap test then)."""
+    v = np.arange(256)
+    diff = np.arange(256)
+    # row V, column d: the colour (B, G, R) = (V, V - d, V - d) for d <= V
+    low = np.clip(v[:, None] - diff[None, :], 0, 255).astype(np.uint8)
+    img = np.stack([np.broadcast_to(v[:, None], (256, 256)).astype(np.uint8), low, low], axis=2)
+    sat = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)[:, :, 1].astype(np.int32)
+    passes = (sat >= sat_min) & (diff[None, :] <= v[:, None]) & (v[:, None] >= val_min)
+    first = np.where(passes.any(axis=1), passes.argmax(axis=1), 256)  # least max - min per V
+    if (first == 0).any():
+        return None
+    # min <= V - first  <=>  V - first + 1 > min; 0 where nothing passes (0 > min never holds)
+    return np.where(first <= 255, v - first + 1, 0).astype(np.uint8)
+
+
 class BandDetector:
-    """Colour band detector: the largest blob of a blimp's hue and the pieces near it."""
+    """Colour band detector: the largest blob of a blimp's hue and the pieces near it.
+
+    Only pixels with the saturation and value floors can be in any mask. A cheap pass over the
+    frame (channel max and min, one table lookup: `strong_table`) finds exactly those, and the
+    HSV conversion, the masks and the blobs are computed on their bounding box (with the 6 rows
+    above and below that the edge refinement reads): the same pixels and the same arithmetic
+    as on the whole frame, so the same detections, at a fraction of the cost."""
 
     def __init__(self, targets: list[Target]):
         self.targets = [t for t in targets if t.identity.hue_range is not None]
@@ -79,33 +107,62 @@ class BandDetector:
                 lut[hues] = k
             if disjoint:
                 self._lut = lut
-                self._floor = floors.pop()
+                self._floor = next(iter(floors))
+        # the lowest floors of all targets: a pixel below them is in no mask
+        self._strong = (strong_table(min(t.identity.sat_min for t in self.targets),
+                                     min(t.identity.val_min for t in self.targets))
+                        if self.targets else None)
 
-    def _masks(self, hsv: np.ndarray):
-        """(target, mask) for each target whose hue is in the frame."""
+    def _region(self, frame_bgr: np.ndarray):
+        """((x, y, w, h), map): the bounding box of every pixel at or above the lowest floors
+        and a map of those pixels (nonzero there; None where the floors admit grey: then the
+        box is the whole frame). None when there is no such pixel."""
+        if self._strong is None:
+            return (0, 0, frame_bgr.shape[1], frame_bgr.shape[0]), None
+        b, g, r = cv2.split(frame_bgr)
+        strong = cv2.subtract(cv2.LUT(cv2.max(cv2.max(b, g), r), self._strong),
+                              cv2.min(cv2.min(b, g), r))
+        box = cv2.boundingRect(strong)
+        return (box, strong) if box[2] > 0 else None
+
+    def _masks(self, hsv: np.ndarray, strong: np.ndarray | None, oy: int, ox: int):
+        """(target, mask) for each target whose hue is in the frame; hsv is the frame's crop
+        from row oy, column ox, strong the same crop of _region's map (the masks are the
+        crop's)."""
         if self._lut is None:
             for target in self.targets:
                 yield target, _hue_mask(hsv, target.identity)
             return
-        s_min, v_min = self._floor
-        strong = cv2.inRange(hsv, (0, s_min, v_min), (255, 255, 255))
+        if strong is None:
+            s_min, v_min = self._floor
+            strong = cv2.inRange(hsv, (0, s_min, v_min), (255, 255, 255))
+        else:  # one floor for all targets, the lowest: _region's map is that inRange's
+            strong = cv2.threshold(strong, 0, 255, cv2.THRESH_BINARY)[1]
         labels = cv2.bitwise_and(cv2.LUT(cv2.extractChannel(hsv, 0), self._lut), strong)
         # which targets are there at all: a quarter of the pixels (every second one of every
-        # second row) holds about a quarter of a blob's MIN_BAND_AREA_PX
-        present = np.bincount(labels[::2, ::2].ravel(), minlength=len(self.targets) + 1)
+        # second row of the frame, so in the crop from an even frame row and column) holds
+        # about a quarter of a blob's MIN_BAND_AREA_PX
+        present = np.bincount(labels[oy % 2::2, ox % 2::2].ravel(),
+                              minlength=len(self.targets) + 1)
         for k, target in enumerate(self.targets, start=1):
             if present[k] >= MIN_BAND_AREA_PX // 4:
                 yield target, cv2.inRange(labels, k, k)
 
-    def detect(self, frame_bgr: np.ndarray, hsv: np.ndarray | None = None,
-               gray: np.ndarray | None = None) -> list[Detection]:
-        if hsv is None:
-            hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
-        if gray is None:
-            gray = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
-        height, width = hsv.shape[:2]
+    def detect(self, frame_bgr: np.ndarray) -> list[Detection]:
+        found = self._region(frame_bgr) if self.targets else None
+        if found is None:
+            return []
+        (rx, ry, rw, rh), strong = found
+        height, width = frame_bgr.shape[:2]
+        # the crop: the region, and the rows _vertical_extent reads above and below a blob
+        ox, oy = rx, max(ry - EDGE_ROWS, 0)
+        y_end = min(ry + rh + EDGE_ROWS, height)
+        crop = frame_bgr[oy:y_end, ox:rx + rw]
+        hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
+        if strong is not None:
+            strong = strong[oy:y_end, ox:rx + rw]
         found = []
-        for target, mask in self._masks(hsv):
+        for target, mask in self._masks(hsv, strong, oy, ox):
             rx, ry, rw, rh = cv2.boundingRect(mask)  # blobs only in here: label just that
             if rw == 0 or rh == 0:
                 continue
@@ -113,11 +170,12 @@ class BandDetector:
                                                               connectivity=8)
             if n <= 1:
                 continue
-            blobs = stats[1:].copy()
-            blobs[:, cv2.CC_STAT_LEFT] += rx
-            blobs[:, cv2.CC_STAT_TOP] += ry
-            best = int(np.argmax(blobs[:, cv2.CC_STAT_AREA]))
-            x, y, w, h, area = (int(v) for v in blobs[best])
+            dx, dy = rx + ox, ry + oy
+            blobs = [(bx + dx, by + dy, bw, bh, barea)
+                     for bx, by, bw, bh, barea in stats[1:].tolist()]
+            areas = [b[4] for b in blobs]
+            best = areas.index(max(areas))  # the first largest, as np.argmax
+            x, y, w, h, area = blobs[best]
             if area < MIN_BAND_AREA_PX or h < MIN_BAND_HEIGHT_PX:
                 continue
             # pieces of the same hue near the largest one belong to the same band (a ring seen
@@ -131,21 +189,25 @@ class BandDetector:
                         and by < y2 + margin and by + bh > y1 - margin):
                     x1, y1 = min(x1, bx), min(y1, by)
                     x2, y2 = max(x2, bx + bw), max(y2, by + bh)
-                    area += int(barea)
-            x, y, w, h = int(x1), int(y1), int(x2 - x1), int(y2 - y1)
+                    area += barea
+            x, y, w, h = x1, y1, x2 - x1, y2 - y1
             clipped = (y <= BORDER_MARGIN_PX or y + h >= height - BORDER_MARGIN_PX
                        or x <= BORDER_MARGIN_PX or x + w >= width - BORDER_MARGIN_PX)
+            box = mask[y - oy:y - oy + h, x - ox:x - ox + w]
             # a band seen near the body axis shows as a thin crescent at the rim: neither its
             # height nor its centre is the body's (bearing only, like a clipped one)
             if not target.identity.tinted and area < MIN_BAND_FILL * w * h:
                 # a ring (the rim seen along the axis) is symmetric, a crescent is one-sided
-                cols = np.count_nonzero(mask[y:y + h, x:x + w], axis=0).astype(np.float64)
+                cols = np.count_nonzero(box, axis=0).astype(np.float64)
                 centroid = float((cols * (np.arange(w) + 0.5)).sum() / max(cols.sum(), 1.0))
                 if abs(centroid - w / 2.0) > 0.15 * w:
                     clipped = True
             # the band's vertical extent (a strip in a side view, a ring seen along the body
             # axis: both span D), to a fraction of a pixel from the saturation profile
-            length = _vertical_extent(gray, hsv, mask, x, y, w, h)
+            top, bottom = max(y - EDGE_ROWS, 0), min(y + h + EDGE_ROWS, height)
+            length = _vertical_extent(crop[top - oy:bottom - oy, x - ox:x - ox + w],
+                                      hsv[top - oy:bottom - oy, x - ox:x - ox + w], box,
+                                      y - top, h)
             tinted = target.identity.tinted
             found.append(Detection(target.sysid, (x + w / 2.0, y + h / 2.0),
                                    length, target.l0_m, float(area), clipped,
@@ -157,25 +219,28 @@ class BandDetector:
 MIN_LUMA_STEP = 12.0
 
 
-def _vertical_extent(gray: np.ndarray, hsv: np.ndarray, mask: np.ndarray, x: int, y: int,
-                     w: int, h: int) -> float:
+def _vertical_extent(bgr: np.ndarray, hsv: np.ndarray, box: np.ndarray, y0: int,
+                     h: int) -> float:
     """Height of the band to a fraction of a pixel. The hue mask finds the band, but JPEG keeps
     colour at half resolution and smears it by 1-2 rows, so the edges are taken in luma (full
     resolution): the outermost strong luma step near each end of the tallest mask columns.
-    Where the band's luma matches its surroundings, half-saturation crossings are used."""
-    rows = gray.shape[0]
-    roi = mask[y:y + h, x:x + w] > 0
-    has = roi.any(axis=0)
-    first = np.where(has, roi.argmax(axis=0), h)
-    last = np.where(has, h - 1 - roi[::-1].argmax(axis=0), -1)
+    Where the band's luma matches its surroundings, half-saturation crossings are used.
+    bgr and hsv: the band's columns, from up to EDGE_ROWS above the mask (its row y0) to as
+    many below; box: the mask over the band's bounding box (h rows)."""
+    has = box.any(axis=0)
+    first = np.where(has, box.argmax(axis=0), h)   # the mask is 0 or 255
+    last = np.where(has, h - 1 - box[::-1].argmax(axis=0), -1)
     extent = last - first + 1
-    tall = np.where(extent >= extent.max() - 1)[0] + x
-    top, bottom = max(y - 6, 0), min(y + h + 6, rows)
-    luma = gray[top:bottom, tall].astype(np.float32).mean(axis=1)
-    sat = hsv[top:bottom, tall, 1].astype(np.float32).mean(axis=1)
-    y0, y1 = y - top, y + h - top  # the mask's first row and one past its last, in the profile
-    top_edge = _edge(luma, y0, +1)
-    bottom_edge = _edge(luma, y1, -1)
+    tall = np.flatnonzero(extent >= extent.max() - 1)
+    # the mean over the tall columns, as ndarray.mean does it in float32 (sum, then divide)
+    n = len(tall)
+    luma = np.add.reduce(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[:, tall].astype(np.float32),
+                         axis=1) / n
+    sat = np.add.reduce(hsv[:, tall, 1].astype(np.float32), axis=1) / n
+    y1 = y0 + h  # the mask's first row and one past its last, in the profile
+    profile = luma.tolist()
+    top_edge = _edge(profile, y0, +1)
+    bottom_edge = _edge(profile, y1, -1)
     if top_edge is None:
         top_edge = _half_crossing(sat, y0, +1)
     if bottom_edge is None:
@@ -183,28 +248,44 @@ def _vertical_extent(gray: np.ndarray, hsv: np.ndarray, mask: np.ndarray, x: int
     return float(bottom_edge - top_edge) if bottom_edge > top_edge else float(h)
 
 
-def _edge(profile: np.ndarray, boundary: int, inward: int) -> float | None:
+def _f32(values: list[float]) -> tuple[float, ...]:
+    """Each value rounded to float32 (to nearest, as numpy's float32 arithmetic rounds)."""
+    return struct.unpack(f"{len(values)}f", struct.pack(f"{len(values)}f", *values))
+
+
+F32_RISE = _f32([0.8])[0]   # 0.8 as numpy's float32 arithmetic sees it
+
+
+def _edge(profile: list[float], boundary: int, inward: int) -> float | None:
     """The silhouette's edge near the mask's `boundary` (a row-boundary index; `inward` is +1
     at the top, -1 at the bottom): scanning from the outside in, the first row whose luma
     leaves the outside level by a clear step; its partial coverage (anti-aliasing) places the
-    edge inside the row. None when no clear step is there."""
+    edge inside the row. None when no clear step is there. The profile holds float32 values;
+    the arithmetic is numpy's float32 arithmetic on them (the outside level is their float32
+    mean), each step rounded to float32: a sum or difference of two of them and a product by
+    F32_RISE are exact in a Python float, so rounding that once gives numpy's result."""
     n = len(profile)
-    outside = [boundary - inward * k - (0 if inward > 0 else 1) for k in (4, 5)]
+    if inward > 0:
+        outside, first_out = (boundary - 4, boundary - 5), boundary - 3
+    else:
+        outside, first_out = (boundary + 3, boundary + 4), boundary + 2
     outside = [r for r in outside if 0 <= r < n]
     if not outside:
         return None
-    level_out = float(np.mean(profile[outside]))
-    first_out = boundary - inward * 3 - (0 if inward > 0 else 1)
-    rows = [first_out + inward * k for k in range(7)]
-    rows = [r for r in rows if 0 <= r < n]
-    deviation = np.abs(profile[rows] - level_out)
-    if deviation.size < 2 or deviation.max() < MIN_LUMA_STEP:
+    level_out = (profile[outside[0]] if len(outside) == 1
+                 else _f32([profile[outside[0]] + profile[outside[1]]])[0] / 2)
+    rows = [r for r in range(first_out, first_out + 7 * inward, inward) if 0 <= r < n]
+    if len(rows) < 2:
         return None
+    deviation = [abs(v) for v in _f32([profile[r] - level_out for r in rows])]
+    if max(deviation) < MIN_LUMA_STEP:
+        return None
+    rising = _f32([F32_RISE * d for d in deviation])
     for k, r in enumerate(rows[:-1]):
         # a clear step that keeps rising inward (JPEG ringing outside is a bump that falls)
-        if deviation[k] >= MIN_LUMA_STEP and deviation[k + 1] >= 0.8 * deviation[k]:
-            full = max(float(deviation[k + 1]), float(deviation[k]))
-            cover = float(deviation[k]) / full if full > 0 else 1.0
+        if deviation[k] >= MIN_LUMA_STEP and deviation[k + 1] >= rising[k]:
+            full = max(deviation[k + 1], deviation[k])
+            cover = deviation[k] / full if full > 0 else 1.0
             # row r spans [r, r + 1): covered from its inner side by `cover`
             return float(r + (1.0 - cover)) if inward > 0 else float(r + cover)
     return None
