@@ -11,8 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
+from numpy import dot
 
 from groundstation.config import Calibration
 from groundstation.vision import Detection
@@ -69,6 +68,34 @@ def bearing_only(det: Detection, cal: Calibration) -> float:
     return math.atan((det.centre_px[0] - cal.principal_point_px[0]) / cal.focal_px)
 
 
+# The measurement models: [d, psi, y] from eqs (2)-(3), or psi alone (a clipped detection).
+H_FULL = np.zeros((3, 6))
+H_FULL[0, 0] = H_FULL[1, 2] = H_FULL[2, 4] = 1.0
+H_BEARING = np.zeros((1, 6))
+H_BEARING[0, 2] = 1.0
+_EYE6 = np.eye(6)
+
+
+def _kf_predict(x, P, F, Q, u, B):
+    """filterpy.kalman.predict (alpha = 1) without its argument handling: the same products
+    in the same order, so the same numbers."""
+    return dot(F, x) + dot(B, u), dot(dot(F, P), F.T) + Q
+
+
+def _kf_update(x, P, z, R, H):
+    """filterpy.kalman.update for a (dim_z, 1) z, without its argument handling: the same
+    products in the same order (Joseph form), so the same numbers."""
+    y = z - dot(H, x)
+    S = dot(dot(H, P), H.T) + R
+    try:
+        K = dot(dot(P, H.T), np.linalg.inv(S))
+    except np.linalg.LinAlgError:
+        K = dot(dot(P, H.T), 1. / S)   # filterpy's fallback
+    x = x + dot(K, y)
+    I_KH = _EYE6 - dot(K, H)
+    return x, dot(dot(I_KH, P), I_KH.T) + dot(dot(K, R), K.T)
+
+
 @dataclass(frozen=True)
 class TrackParams:
     bridge_s: float = 1.0             # predict through dropouts up to this age, then invalid
@@ -112,10 +139,16 @@ class Track:
         self.rejected_in_row = 0
         self.accepted = 0
         self.rejected = 0
+        self._transitions: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # -- models -------------------------------------------------------------------------------
 
-    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """F, Q and the yaw-rate input's B for an interval dt, kept per dt: the camera's
+        frame interval recurs, and building them costs more than the filter step."""
+        fqb = self._transitions.get(dt)
+        if fqb is not None:
+            return fqb
         F = np.eye(6)
         Q = np.zeros((6, 6))
         sigmas = (self.p.range_accel_sigma_m_s2, self.p.bearing_accel_sigma_rad_s2,
@@ -125,7 +158,12 @@ class Track:
             F[a, a + 1] = dt
             # white-acceleration noise for one constant-velocity pair
             Q[a:a + 2, a:a + 2] = q * q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
-        return F, Q
+        B = np.zeros((6, 1))
+        B[2, 0] = -dt
+        if len(self._transitions) >= 64:
+            self._transitions.clear()
+        self._transitions[dt] = F, Q, B
+        return F, Q, B
 
     def _noise(self, rel: RelativePosition, det: Detection) -> np.ndarray:
         s = self.p.pixel_sigma_px
@@ -141,10 +179,8 @@ class Track:
         dt = t_s - self.t_s
         if dt <= 0.0:
             return
-        F, Q = self._transition(dt)
-        B = np.zeros((6, 1))
-        B[2, 0] = -dt
-        self.x, self.P = kf_predict(self.x, self.P, F, Q, np.array([[yaw_rate_rad_s]]), B)
+        F, Q, B = self._transition(dt)
+        self.x, self.P = _kf_predict(self.x, self.P, F, Q, np.array([[yaw_rate_rad_s]]), B)
         self.t_s = t_s
 
     def _start(self, t_s: float, rel: RelativePosition, det: Detection) -> None:
@@ -163,7 +199,7 @@ class Track:
             self.rejected_in_row += 1
             self.rejected += 1
             return False
-        self.x, self.P = kf_update(self.x, self.P, z, R, H)
+        self.x, self.P = _kf_update(self.x, self.P, z, R, H)
         self.last_update_s = t_s
         self.rejected_in_row = 0
         self.accepted += 1
@@ -181,19 +217,16 @@ class Track:
             if stale:
                 return False
             psi = bearing_only(det, self.cal)
-            H = np.zeros((1, 6))
-            H[0, 2] = 1.0
             R = np.array([[(self.p.pixel_sigma_px / self.cal.focal_px) ** 2 * 4.0]])
-            return self._gated_update(t_s, np.array([[psi]]), R, H, self.p.gate_chi2_1dof)
+            return self._gated_update(t_s, np.array([[psi]]), R, H_BEARING,
+                                      self.p.gate_chi2_1dof)
         rel = relative_position(det, self.cal)
         if stale or self.rejected_in_row >= self.p.reinit_after:
             self._start(t_s, rel, det)
             self.accepted += 1
             return True
-        H = np.zeros((3, 6))
-        H[0, 0] = H[1, 2] = H[2, 4] = 1.0
         z = np.array([[rel.distance_m], [rel.bearing_rad], [rel.y_m]])
-        return self._gated_update(t_s, z, self._noise(rel, det), H, self.p.gate_chi2)
+        return self._gated_update(t_s, z, self._noise(rel, det), H_FULL, self.p.gate_chi2)
 
     def age(self, t_s: float) -> float:
         return math.inf if self.last_update_s is None else t_s - self.last_update_s
