@@ -138,6 +138,9 @@ TARGET_SETS = {
               Target(3, Identity(hue_range=(174, 6), sat_min=140, val_min=90), 0.4),
               Target(4, Identity(hue_range=(60, 130), sat_min=120, val_min=80, tinted=True),
                      0.4)],
+    # floors that admit grey: no cheap test, the whole frame is the region
+    "grey": [Target(2, Identity(hue_range=(54, 66), sat_min=0, val_min=0), 0.4),
+             Target(3, Identity(hue_range=(114, 126), sat_min=0, val_min=0), 0.4)],
 }
 
 
@@ -166,7 +169,8 @@ def test_same_detections_as_the_full_frame_detector_on_drawn_frames():
 
 
 def test_same_detections_as_the_full_frame_detector_on_clutter():
-    assert assert_same_detections(clutter_frames(25, seed=5)) > 0
+    assert assert_same_detections(clutter_frames(25, seed=5),
+                                  ("band", "tinted", "mixed", "grey")) > 0
 
 
 def test_a_frame_without_colour_has_no_detection():
