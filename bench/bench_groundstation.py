@@ -1,8 +1,9 @@
 """Ground-station cost per camera frame at 320x240 (issue 5 benchmark): JPEG decode, detection of
 every other blimp (colour band), eqs (1)-(3) + the Kalman filters, and the control step's share;
 then how many blimps one core sustains at 30 fps (each camera looks for the N-1 others, so the
-cost per frame grows with N). Bar: <= 2 ms per frame, >= 10 blimps. Times are this thread's CPU
-time (OpenCV held to one thread), so a loaded machine does not inflate them. Prints one line.
+cost per frame grows with N). Bars: <= 0.6 ms per frame with 3 blimps (issue 18; goal 0.4 ms;
+issue 5's was 2 ms), >= 10 blimps. Times are this thread's CPU time (OpenCV held to one thread),
+so a loaded machine inflates them less. Ranging accuracy: bench_ranging.py. Prints one line.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from groundstation.pilot import OperatorCommand, OperatorOutput  # noqa: E402
 
 FPS = 30.0
 FRAMES = 300
+BAR_S = 0.6e-3   # per frame with 3 blimps (issue 18)
 
 
 def frames_showing_two_blimps(n: int) -> list[bytes]:
@@ -109,9 +111,11 @@ def main() -> None:
 
     c3, c10 = costs[3], costs[10]
     more = "" if sustained < 12 else " (all 12 of the identity table)"
+    over = " OVER" if c3["total"] > BAR_S else ""
     print(f"groundstation: {1e3 * c3['total']:.2f} ms per 320x240 frame with 3 blimps "
-          f"({parts(c3)}), {1e3 * c10['total']:.2f} ms with 10 ({parts(c10)}); one core "
-          f"sustains {sustained} blimps at 30 fps{more} (CPU time; bar: <= 2 ms, >= 10)")
+          f"({parts(c3)}){over} (bar <= {1e3 * BAR_S:.1f} ms, goal 0.4), "
+          f"{1e3 * c10['total']:.2f} ms with 10 ({parts(c10)}); one core "
+          f"sustains {sustained} blimps at 30 fps{more} (bar >= 10) (CPU time)")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """Relative position of a seen blimp from one monocular camera, paper eqs (1)-(3):
 f = d0 l0_f / L0; z = f L0 / l_f (= d0 l0_f / l_f); x = L0 (i - i0) / l_f; y = L0 (j - j0) / l_f;
 d = sqrt(x^2 + z^2), psi = arcsin(x / d). Camera frame: x right, y down, z forward; psi > 0 when
-the target is to the right. A filterpy Kalman filter per (observer, target) pair smooths d, psi
-and y, estimates the range rate, bridges short dropouts and gates outliers. Time is passed in.
+the target is to the right. A Kalman filter per (observer, target) pair (filterpy's equations)
+smooths d, psi and y, estimates the range rate, bridges short dropouts and gates outliers.
+Time is passed in.
 """
 
 from __future__ import annotations
