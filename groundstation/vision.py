@@ -236,15 +236,16 @@ def _vertical_extent(bgr: np.ndarray, hsv: np.ndarray, box: np.ndarray, y0: int,
     n = len(tall)
     luma = np.add.reduce(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[:, tall].astype(np.float32),
                          axis=1) / n
-    sat = np.add.reduce(hsv[:, tall, 1].astype(np.float32), axis=1) / n
     y1 = y0 + h  # the mask's first row and one past its last, in the profile
     profile = luma.tolist()
     top_edge = _edge(profile, y0, +1)
     bottom_edge = _edge(profile, y1, -1)
-    if top_edge is None:
-        top_edge = _half_crossing(sat, y0, +1)
-    if bottom_edge is None:
-        bottom_edge = _half_crossing(sat, y1, -1)
+    if top_edge is None or bottom_edge is None:  # the saturation profile, only when needed
+        sat = np.add.reduce(hsv[:, tall, 1].astype(np.float32), axis=1) / n
+        if top_edge is None:
+            top_edge = _half_crossing(sat, y0, +1)
+        if bottom_edge is None:
+            bottom_edge = _half_crossing(sat, y1, -1)
     return float(bottom_edge - top_edge) if bottom_edge > top_edge else float(h)
 
 
