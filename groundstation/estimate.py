@@ -1,9 +1,8 @@
 """Relative position of a seen blimp from one monocular camera, paper eqs (1)-(3):
 f = d0 l0_f / L0; z = f L0 / l_f (= d0 l0_f / l_f); x = L0 (i - i0) / l_f; y = L0 (j - j0) / l_f;
 d = sqrt(x^2 + z^2), psi = arcsin(x / d). Camera frame: x right, y down, z forward; psi > 0 when
-the target is to the right. A Kalman filter per (observer, target) pair (filterpy's equations)
-smooths d, psi and y, estimates the range rate, bridges short dropouts and gates outliers.
-Time is passed in.
+the target is to the right. A filterpy Kalman filter per (observer, target) pair smooths d, psi
+and y, estimates the range rate, bridges short dropouts and gates outliers. Time is passed in.
 """
 
 from __future__ import annotations
@@ -12,7 +11,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy import dot
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
 
 from groundstation.config import Calibration
 from groundstation.vision import Detection
@@ -74,27 +74,6 @@ H_FULL = np.zeros((3, 6))
 H_FULL[0, 0] = H_FULL[1, 2] = H_FULL[2, 4] = 1.0
 H_BEARING = np.zeros((1, 6))
 H_BEARING[0, 2] = 1.0
-_EYE6 = np.eye(6)
-
-
-def _kf_predict(x, P, F, Q, u, B):
-    """filterpy.kalman.predict (alpha = 1) without its argument handling: the same products
-    in the same order, so the same numbers."""
-    return dot(F, x) + dot(B, u), dot(dot(F, P), F.T) + Q
-
-
-def _kf_update(x, P, z, R, H):
-    """filterpy.kalman.update for a (dim_z, 1) z, without its argument handling: the same
-    products in the same order (Joseph form), so the same numbers."""
-    y = z - dot(H, x)
-    S = dot(dot(H, P), H.T) + R
-    try:
-        K = dot(dot(P, H.T), np.linalg.inv(S))
-    except np.linalg.LinAlgError:
-        K = dot(dot(P, H.T), 1. / S)   # filterpy's fallback
-    x = x + dot(K, y)
-    I_KH = _EYE6 - dot(K, H)
-    return x, dot(dot(I_KH, P), I_KH.T) + dot(dot(K, R), K.T)
 
 
 @dataclass(frozen=True)
@@ -181,7 +160,7 @@ class Track:
         if dt <= 0.0:
             return
         F, Q, B = self._transition(dt)
-        self.x, self.P = _kf_predict(self.x, self.P, F, Q, np.array([[yaw_rate_rad_s]]), B)
+        self.x, self.P = kf_predict(self.x, self.P, F, Q, np.array([[yaw_rate_rad_s]]), B)
         self.t_s = t_s
 
     def _start(self, t_s: float, rel: RelativePosition, det: Detection) -> None:
@@ -200,7 +179,7 @@ class Track:
             self.rejected_in_row += 1
             self.rejected += 1
             return False
-        self.x, self.P = _kf_update(self.x, self.P, z, R, H)
+        self.x, self.P = kf_update(self.x, self.P, z, R, H)
         self.last_update_s = t_s
         self.rejected_in_row = 0
         self.accepted += 1

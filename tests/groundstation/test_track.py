@@ -119,29 +119,3 @@ def test_own_yaw_rate_moves_the_predicted_bearing():
     t = fly(track, 0.0, 2.0, lambda t: 1.5, noise_px=0.0)
     track.update(t + 0.5, None, yaw_rate_rad_s=0.3)
     assert track.estimate(t + 0.5).bearing_rad == pytest.approx(-0.15, abs=0.01)
-
-
-@pytest.mark.parametrize("dim_z", [3, 1])
-def test_inlined_filter_steps_give_filterpys_numbers(dim_z):
-    # the track's predict/update are filterpy's without its argument handling (issue 18):
-    # bit for bit the same state and covariance, whatever the matrices
-    from filterpy.kalman import predict, update
-
-    from groundstation.estimate import H_BEARING, H_FULL, _kf_predict, _kf_update
-
-    rng = np.random.default_rng(dim_z)
-    H = H_FULL if dim_z == 3 else H_BEARING
-    for _ in range(200):
-        x = rng.normal(size=(6, 1))
-        a = rng.normal(size=(6, 6))
-        P = a @ a.T + 1e-3 * np.eye(6)
-        F, Q, B = np.eye(6) + 0.05 * rng.normal(size=(6, 6)), 1e-3 * np.eye(6), rng.normal(
-            size=(6, 1))
-        u = np.array([[rng.normal()]])
-        z = rng.normal(size=(dim_z, 1))
-        R = np.diag(rng.uniform(1e-4, 1e-1, dim_z))
-        for got, want in zip(_kf_predict(x, P, F, Q, u, B), predict(x, P, F, Q, u, B),
-                             strict=True):
-            assert np.array_equal(got, want)
-        for got, want in zip(_kf_update(x, P, z, R, H), update(x, P, z, R, H), strict=True):
-            assert np.array_equal(got, want)
