@@ -19,23 +19,41 @@ static inline uint32_t ror(uint32_t x, unsigned n) { return (x >> n) | (x << (32
 
 /* Section 4.1.2, in the forms OpenSSL's sha256 uses: the rotations nested, so that each Sigma costs
  * three rotations and two XORs on one register (ror(ror(ror(x,14)^x,5)^x,6) = ror(x,6)^ror(x,11)^
- * ror(x,25)), and Ch with one operation fewer. */
+ * ror(x,25); on the Cortex-M4 a rotation folds into the XOR), and Ch with one operation fewer. */
 #define CH(x, y, z) ((z) ^ ((x) & ((y) ^ (z))))
-#define MAJ(x, y, z) (((x) & (y)) | ((z) & ((x) | (y))))
 #define BSIG0(x) ror(ror(ror((x), 9) ^ (x), 11) ^ (x), 2)
 #define BSIG1(x) ror(ror(ror((x), 14) ^ (x), 5) ^ (x), 6)
 #define SSIG0(x) (ror(ror((x), 11) ^ (x), 7) ^ ((x) >> 3))
 #define SSIG1(x) (ror(ror((x), 2) ^ (x), 17) ^ ((x) >> 10))
 
-/* One round t (section 6.2.2 step 3), the eight working variables named by their position.
- * Maj(a,b,c) = b ^ ((a ^ b) & (b ^ c)), and this round's a ^ b is the next round's b ^ c (OpenSSL's
- * trick): ab is computed here, bc was computed by the previous round. */
-#define ROUND(a, b, c, d, e, f, g, h, t, ab, bc)                          \
+/* The message schedule (section 6.2.2 step 1) in a window of 16 words, computed in the round that
+ * uses it: W[t] for t >= 16 takes the place of W[t - 16] in x. The index t mod 16 of each use is a
+ * constant (the rounds are unrolled by 16), so x lives in registers and stack slots, not in an
+ * indexed array. */
+#define WIN(t) x[(t) & 15]
+#define SCHED(t) (x[(t) & 15] += SSIG1(x[((t) + 14) & 15]) + x[((t) + 9) & 15] + SSIG0(x[((t) + 1) & 15]))
+
+/* One round t (section 6.2.2 step 3) with the word wt, the eight working variables named by their
+ * position. Maj(a,b,c) = b ^ ((a ^ b) & (b ^ c)), and this round's a ^ b is the next round's b ^ c
+ * (OpenSSL's trick): ab is computed here, bc was computed by the previous round. */
+#define ROUND(a, b, c, d, e, f, g, h, t, wt, ab, bc)                      \
     do {                                                                  \
-        uint32_t t1 = (h) + BSIG1(e) + CH((e), (f), (g)) + K[t] + w[t];   \
+        uint32_t t1 = (h) + BSIG1(e) + CH((e), (f), (g)) + K[t] + (wt);   \
         (ab) = (a) ^ (b);                                                 \
         (d) += t1;                                                        \
         (h) = t1 + BSIG0(a) + ((b) ^ ((ab) & (bc)));                      \
+    } while (0)
+/* Rounds t..t+7, their words from W(t). */
+#define EIGHT(t, W)                                                       \
+    do {                                                                  \
+        ROUND(a, b, c, d, e, f, g, hh, (t) + 0, W((t) + 0), s, y);        \
+        ROUND(hh, a, b, c, d, e, f, g, (t) + 1, W((t) + 1), y, s);        \
+        ROUND(g, hh, a, b, c, d, e, f, (t) + 2, W((t) + 2), s, y);        \
+        ROUND(f, g, hh, a, b, c, d, e, (t) + 3, W((t) + 3), y, s);        \
+        ROUND(e, f, g, hh, a, b, c, d, (t) + 4, W((t) + 4), s, y);        \
+        ROUND(d, e, f, g, hh, a, b, c, (t) + 5, W((t) + 5), y, s);        \
+        ROUND(c, d, e, f, g, hh, a, b, (t) + 6, W((t) + 6), s, y);        \
+        ROUND(b, c, d, e, f, g, hh, a, (t) + 7, W((t) + 7), y, s);        \
     } while (0)
 
 static inline uint32_t load_be32(const uint8_t *p)
@@ -51,26 +69,22 @@ static inline void store_be32(uint8_t *p, uint32_t v)
     p[3] = (uint8_t)v;
 }
 
-/* Rounds t0..63 of one block from the working variables v (H itself when t0 = 0), then H += them.
- * head: the block's first eight words when already known (a prefix), else NULL. */
+/* Rounds t0..63 of one block (t0 = 0, or 8 after a prefix) from the working variables v (H itself
+ * when t0 = 0), then H += them. head: the block's first eight words when already known (a prefix),
+ * else NULL. */
 static void compress_from(uint32_t h[8], const uint32_t v[8], const uint32_t *head, const uint8_t block[64],
                           int t0)
 {
-    uint32_t w[64];
-    for (int t = 0; t < 8; t++) w[t] = head ? head[t] : load_be32(block + 4 * t);
-    for (int t = 8; t < 16; t++) w[t] = load_be32(block + 4 * t);
-    for (int t = 16; t < 64; t++) w[t] = SSIG1(w[t - 2]) + w[t - 7] + SSIG0(w[t - 15]) + w[t - 16];
+    uint32_t x[16];
+    for (int t = 0; t < 8; t++) x[t] = head ? head[t] : load_be32(block + 4 * t);
+    for (int t = 8; t < 16; t++) x[t] = load_be32(block + 4 * t);
     uint32_t a = v[0], b = v[1], c = v[2], d = v[3], e = v[4], f = v[5], g = v[6], hh = v[7];
-    uint32_t x, y = b ^ c;
-    for (int t = t0; t < 64; t += 8) {
-        ROUND(a, b, c, d, e, f, g, hh, t + 0, x, y);
-        ROUND(hh, a, b, c, d, e, f, g, t + 1, y, x);
-        ROUND(g, hh, a, b, c, d, e, f, t + 2, x, y);
-        ROUND(f, g, hh, a, b, c, d, e, t + 3, y, x);
-        ROUND(e, f, g, hh, a, b, c, d, t + 4, x, y);
-        ROUND(d, e, f, g, hh, a, b, c, t + 5, y, x);
-        ROUND(c, d, e, f, g, hh, a, b, t + 6, x, y);
-        ROUND(b, c, d, e, f, g, hh, a, t + 7, y, x);
+    uint32_t s, y = b ^ c;
+    if (t0 == 0) EIGHT(0, WIN);
+    EIGHT(8, WIN);
+    for (int t = 16; t < 64; t += 16) { /* t mod 16 = 0: every window index below is a constant */
+        EIGHT(t, SCHED);
+        EIGHT(t + 8, SCHED);
     }
     h[0] += a;
     h[1] += b;
@@ -91,17 +105,11 @@ void sha256_prefix32(sha256_prefix32_t *p, const uint8_t prefix[32])
 {
     memcpy(p->bytes, prefix, 32);
     uint32_t *w = p->w;
+#define W0(t) w[t]
     for (int t = 0; t < 8; t++) w[t] = load_be32(prefix + 4 * t);
     uint32_t a = H0[0], b = H0[1], c = H0[2], d = H0[3], e = H0[4], f = H0[5], g = H0[6], hh = H0[7];
-    uint32_t x, y = b ^ c;
-    ROUND(a, b, c, d, e, f, g, hh, 0, x, y);
-    ROUND(hh, a, b, c, d, e, f, g, 1, y, x);
-    ROUND(g, hh, a, b, c, d, e, f, 2, x, y);
-    ROUND(f, g, hh, a, b, c, d, e, 3, y, x);
-    ROUND(e, f, g, hh, a, b, c, d, 4, x, y);
-    ROUND(d, e, f, g, hh, a, b, c, 5, y, x);
-    ROUND(c, d, e, f, g, hh, a, b, 6, x, y);
-    ROUND(b, c, d, e, f, g, hh, a, 7, y, x);
+    uint32_t s, y = b ^ c;
+    EIGHT(0, W0);
     const uint32_t v[8] = {a, b, c, d, e, f, g, hh};
     memcpy(p->v, v, sizeof v);
 }

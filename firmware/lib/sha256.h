@@ -1,8 +1,8 @@
-/* SHA-256 (FIPS 180-4 section 6.2), for MAVLink 2 signing (DESIGN.md contract 6): the standard
- * structure of the compact implementations (Linux lib/crypto/sha256.c, Gladman's): the whole message
- * schedule W[0..63] computed first (section 6.2.2 step 1), then the 64 rounds unrolled eight at a
- * time, so no variable is shuffled between rounds. The link plugs it into the generated MAVLink
- * library through the library's HAVE_MAVLINK_SHA256 hook (mavlink_sha256.h). */
+/* SHA-256 (FIPS 180-4 section 6.2), for MAVLink 2 signing (DESIGN.md contract 6): the structure of
+ * the compact C implementations (OpenSSL's sha256.c ROUND_16_63, Gladman's): the message schedule
+ * in a window of 16 words, computed inside rounds 16-63, which are unrolled sixteen at a time, so no
+ * variable is shuffled between rounds and every window index is a constant. The link plugs it into
+ * the generated MAVLink library through the library's HAVE_MAVLINK_SHA256 hook (mavlink_sha256.h). */
 #pragma once
 #include <stddef.h>
 #include <stdint.h>
