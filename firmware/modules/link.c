@@ -686,6 +686,40 @@ static void rejected(uint8_t port, const mavlink_message_t *msg, uint8_t signing
     }
 }
 
+/* The payload, and the signature but its last byte, of the frame being parsed, in one piece: what
+ * the library's parser (mavlink_frame_char_buffer, states GOT_MSGID3 and SIGNATURE_WAIT*) does to
+ * them byte by byte, the same stores, CRC and state, without a call per byte. The header, the CRC
+ * and the last signature byte (which runs the check) go through the library. Returns the bytes
+ * taken, 0 when the parser is in any other state. */
+static size_t take_run(mavlink_message_t *rx, mavlink_status_t *st, const uint8_t *p, size_t n)
+{
+    size_t k;
+    if (st->parse_state == MAVLINK_PARSE_STATE_GOT_MSGID3 && st->packet_idx < rx->len) {
+        k = (size_t)(rx->len - st->packet_idx);
+        if (k > n) k = n;
+        uint8_t *dst = (uint8_t *)_MAV_PAYLOAD_NON_CONST(rx) + st->packet_idx;
+        uint16_t crc = rx->checksum;
+        for (size_t i = 0; i < k; i++) {
+            dst[i] = p[i];
+            crc = crc16_mcrf4xx_step(crc, p[i]);
+        }
+        rx->checksum = crc;
+        st->packet_idx = (uint8_t)(st->packet_idx + k);
+        if (st->packet_idx == rx->len) st->parse_state = MAVLINK_PARSE_STATE_GOT_PAYLOAD;
+    } else if ((st->parse_state == MAVLINK_PARSE_STATE_SIGNATURE_WAIT ||
+                st->parse_state == MAVLINK_PARSE_STATE_SIGNATURE_WAIT_BAD_CRC) &&
+               st->signature_wait > 1u && st->signature_wait <= MAVLINK_SIGNATURE_BLOCK_LEN) {
+        k = (size_t)st->signature_wait - 1u;
+        if (k > n) k = n;
+        memcpy(&rx->signature[MAVLINK_SIGNATURE_BLOCK_LEN - st->signature_wait], p, k);
+        st->signature_wait = (uint8_t)(st->signature_wait - k);
+    } else {
+        return 0;
+    }
+    st->msg_received = MAVLINK_FRAMING_INCOMPLETE;
+    return k;
+}
+
 static void receive(uint8_t port)
 {
     uint8_t buf[64];
@@ -698,8 +732,14 @@ static void receive(uint8_t port)
         size_t n = hal_serial_read(port, buf, budget < sizeof buf ? budget : sizeof buf);
         if (n == 0) break;
         budget -= n;
-        for (size_t k = 0; k < n; k++) {
-            uint8_t r = mavlink_frame_char_buffer(rx, mavlink_get_channel_status(chan), buf[k], NULL, NULL);
+        mavlink_status_t *st = mavlink_get_channel_status(chan);
+        for (size_t k = 0; k < n;) {
+            size_t run = take_run(rx, st, buf + k, n - k);
+            if (run) {
+                k += run;
+                continue;
+            }
+            uint8_t r = mavlink_frame_char_buffer(rx, st, buf[k++], NULL, NULL);
             if (r == MAVLINK_FRAMING_INCOMPLETE) continue;
             uint8_t sig = (uint8_t)L.signing.last_status; /* set by the library's check of this frame */
             L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE; /* (only that check writes it) */

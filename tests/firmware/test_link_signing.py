@@ -500,3 +500,39 @@ def test_hil_sensor_needs_a_signature_on_a_keyed_link(blimp, dialect, case, key,
     blimp.send(frame, steps=2)
     assert blimp.lib.hil_active() is taken
     blimp.lib.hil_reset()
+
+
+
+def test_frames_cut_anywhere_are_parsed_alike(blimp, gs, dialect):
+    # The link takes a frame's payload and its signature in runs (link.c take_run), across reads
+    # and iterations; the same stream, whole or cut into chunks of any size, gives the same counts:
+    # every intact signed setpoint obeyed, a flipped payload byte a bad CRC, a flipped signature
+    # byte (the last one, checked by the library's own step, included) a bad signature.
+    counts = []
+    for chunk in (None, 1, 2, 3, 7, 13, 64):
+        frames = []
+        for k in range(12):
+            f = bytearray(signed(blimp, gs, lambda m, k=k: lb.setpoint(dialect, m, seq=k)))
+            if k % 3 == 1:
+                f[10 + k // 3] ^= 0x10  # payload (after the 10-byte header)
+            elif k % 3 == 2:
+                f[-1 - k // 3] ^= 0x01  # the 6 signature bytes end the frame
+            frames.append(bytes(f))
+        stream = b"".join(frames)
+        before = blimp.stats()
+        if chunk is None:
+            blimp.send(stream, steps=2)
+        else:
+            for i in range(0, len(stream), chunk):
+                blimp.inject(stream[i : i + chunk])
+                blimp.step(steps=1)
+            blimp.step(steps=1)
+        after = blimp.stats()
+        counts.append({n: getattr(after, n) - getattr(before, n) for n in STREAM_COUNTS})
+    assert counts[0]["setpoints"] == counts[0]["rx_packets"] == counts[0]["rx_bad_signature"] == 4
+    # (the library reports a signed frame's bad CRC twice: at its CRC bytes and after its signature)
+    assert counts[0]["rx_bad_crc"] == 8
+    assert all(c == counts[0] for c in counts), counts
+
+
+STREAM_COUNTS = ("rx_packets", "rx_bad_crc", "rx_bad_signature", "rx_unsigned", "rx_replay", "setpoints")
