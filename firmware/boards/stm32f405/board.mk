@@ -28,8 +28,9 @@ $(STM32_OUT)/gen/image_info.h: $(FW_DIR)/modules/link.c $(DIALECT_STAMP)
 	    echo "#define IMAGE_DIALECT_CRC 0x$$(head -c 8 $(DIALECT_STAMP))u"; } > $@.tmp && \
 	  (cmp -s $@.tmp $@ || mv $@.tmp $@); rm -f $@.tmp
 
-# The SHA-256 signs and checks every keyed frame (docs/firmware.md "Cost"): -O2, the rest -Os.
-$(STM32_OUT)/obj/sha256.o: STM32_CFLAGS += -O2
+# The SHA-256 (every keyed frame) and the link (the MAVLink parser and packing) at -O2, the rest -Os:
+# docs/firmware.md "Cost" (about 1,900 B more flash; -O2 for every file gains nothing more).
+$(STM32_OUT)/obj/sha256.o $(STM32_OUT)/obj/link.o: STM32_CFLAGS += -O2
 
 $(STM32_OUT)/obj/%.o: %.c $(DIALECT_STAMP) $(FW_GENERATED) $(STM32_OUT)/gen/image_info.h
 	@mkdir -p $(@D)
