@@ -22,7 +22,7 @@
  * slot; when they are full a new stream, such as the ground station after our reboot, is refused. */
 #define MAVLINK_MAX_SIGNING_STREAMS 32
 /* The library's SHA-256 hook (mavlink_sha256.h: HAVE_MAVLINK_SHA256): its signing and its signature
- * check hash with lib/sha256 (docs/firmware.md "Signing cost"). Both start every hash with the 32-byte
+ * check hash with lib/sha256 (docs/firmware.md "Cost"). Both start every hash with the 32-byte
  * key, so the first eight rounds, which depend on the key alone, are kept for the key last seen. */
 #include "lib/crc16.h"
 #define HAVE_CRC_ACCUMULATE /* checksum.h's hook: its CRC, by table (lib/crc16.h) */
