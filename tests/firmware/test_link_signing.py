@@ -535,4 +535,11 @@ def test_frames_cut_anywhere_are_parsed_alike(blimp, gs, dialect):
     assert all(c == counts[0] for c in counts), counts
 
 
-STREAM_COUNTS = ("rx_packets", "rx_bad_crc", "rx_bad_signature", "rx_unsigned", "rx_replay", "setpoints")
+STREAM_COUNTS = (
+    "rx_packets",
+    "rx_bad_crc",
+    "rx_bad_signature",
+    "rx_unsigned",
+    "rx_replay",
+    "setpoints",
+)
