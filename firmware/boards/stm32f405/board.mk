@@ -29,8 +29,12 @@ $(STM32_OUT)/gen/image_info.h: $(FW_DIR)/modules/link.c $(DIALECT_STAMP)
 	  (cmp -s $@.tmp $@ || mv $@.tmp $@); rm -f $@.tmp
 
 # The SHA-256 (every keyed frame) and the link (the MAVLink parser and packing) at -O2, the rest -Os:
-# docs/firmware.md "Cost" (about 1,900 B more flash; -O2 for every file gains nothing more).
+# docs/firmware.md "Cost" (about 1,900 B more flash; -O2 for every file gains nothing more). In them
+# and the serial rings, -fbuiltin undoes what -ffreestanding turns off for memcpy, memset and memcmp
+# of a known small size: a few loads and stores in place of a call (they call no maths function, so
+# nothing is folded differently from the library's).
 $(STM32_OUT)/obj/sha256.o $(STM32_OUT)/obj/link.o: STM32_CFLAGS += -O2
+$(STM32_OUT)/obj/sha256.o $(STM32_OUT)/obj/link.o $(STM32_OUT)/obj/serial.o: STM32_CFLAGS += -fbuiltin
 
 $(STM32_OUT)/obj/%.o: %.c $(DIALECT_STAMP) $(FW_GENERATED) $(STM32_OUT)/gen/image_info.h
 	@mkdir -p $(@D)
