@@ -29,31 +29,55 @@ static inline uint32_t ror(uint32_t x, unsigned n) { return (x >> n) | (x << (32
 /* The message schedule (section 6.2.2 step 1) in a window of 16 words, computed in the round that
  * uses it: W[t] for t >= 16 takes the place of W[t - 16] in x. The index t mod 16 of each use is a
  * constant (the rounds are unrolled by 16), so x lives in registers and stack slots, not in an
- * indexed array. */
+ * indexed array; where a word of x is a known zero (a last block's padding) the compiler drops it. */
 #define WIN(t) x[(t) & 15]
 #define SCHED(t) (x[(t) & 15] += SSIG1(x[((t) + 14) & 15]) + x[((t) + 9) & 15] + SSIG0(x[((t) + 1) & 15]))
+/* In the first block after a prefix, W[t-16] + sigma0(W[t-15]) for t <= 22 is the prefix's ws. */
+#define SCHED_KEYED(t)                                                                              \
+    ((t) <= 22 ? (x[(t) & 15] = ws[(t) <= 22 ? (t) - 16 : 0] + SSIG1(x[((t) + 14) & 15]) + x[((t) + 9) & 15]) \
+               : SCHED(t))
+/* K[t] + W[t], the word each round adds, from the window, the schedule, or a table of the sums. */
+#define KWIN(t) (K[t] + WIN(t))
+#define KSCHED(t) (K[t] + SCHED(t))
+#define KSCHED_KEYED(t) (K[t] + SCHED_KEYED(t))
+#define KTAB(t) kw[t]
 
-/* One round t (section 6.2.2 step 3) with the word wt, the eight working variables named by their
- * position. Maj(a,b,c) = b ^ ((a ^ b) & (b ^ c)), and this round's a ^ b is the next round's b ^ c
- * (OpenSSL's trick): ab is computed here, bc was computed by the previous round. */
-#define ROUND(a, b, c, d, e, f, g, h, t, wt, ab, bc)                      \
+/* One round (section 6.2.2 step 3) adding kw = K[t] + W[t], the eight working variables named by
+ * their position. Maj(a,b,c) = b ^ ((a ^ b) & (b ^ c)), and this round's a ^ b is the next round's
+ * b ^ c (OpenSSL's trick): ab is computed here, bc was computed by the previous round. */
+#define ROUND(a, b, c, d, e, f, g, h, kw, ab, bc)                         \
     do {                                                                  \
-        uint32_t t1 = (h) + BSIG1(e) + CH((e), (f), (g)) + K[t] + (wt);   \
+        uint32_t t1 = (h) + BSIG1(e) + CH((e), (f), (g)) + (kw);          \
         (ab) = (a) ^ (b);                                                 \
         (d) += t1;                                                        \
         (h) = t1 + BSIG0(a) + ((b) ^ ((ab) & (bc)));                      \
     } while (0)
-/* Rounds t..t+7, their words from W(t). */
-#define EIGHT(t, W)                                                       \
+/* Rounds t..t+7, K[t] + W[t] from KW(t); after eight the variables are back in their places. */
+#define EIGHT(t, KW)                                                      \
     do {                                                                  \
-        ROUND(a, b, c, d, e, f, g, hh, (t) + 0, W((t) + 0), s, y);        \
-        ROUND(hh, a, b, c, d, e, f, g, (t) + 1, W((t) + 1), y, s);        \
-        ROUND(g, hh, a, b, c, d, e, f, (t) + 2, W((t) + 2), s, y);        \
-        ROUND(f, g, hh, a, b, c, d, e, (t) + 3, W((t) + 3), y, s);        \
-        ROUND(e, f, g, hh, a, b, c, d, (t) + 4, W((t) + 4), s, y);        \
-        ROUND(d, e, f, g, hh, a, b, c, (t) + 5, W((t) + 5), y, s);        \
-        ROUND(c, d, e, f, g, hh, a, b, (t) + 6, W((t) + 6), s, y);        \
-        ROUND(b, c, d, e, f, g, hh, a, (t) + 7, W((t) + 7), y, s);        \
+        ROUND(a, b, c, d, e, f, g, hh, KW((t) + 0), s, y);                \
+        ROUND(hh, a, b, c, d, e, f, g, KW((t) + 1), y, s);                \
+        ROUND(g, hh, a, b, c, d, e, f, KW((t) + 2), s, y);                \
+        ROUND(f, g, hh, a, b, c, d, e, KW((t) + 3), y, s);                \
+        ROUND(e, f, g, hh, a, b, c, d, KW((t) + 4), s, y);                \
+        ROUND(d, e, f, g, hh, a, b, c, KW((t) + 5), y, s);                \
+        ROUND(c, d, e, f, g, hh, a, b, KW((t) + 6), s, y);                \
+        ROUND(b, c, d, e, f, g, hh, a, KW((t) + 7), y, s);                \
+    } while (0)
+#define VARS_FROM(v)                                                                               \
+    uint32_t a = (v)[0], b = (v)[1], c = (v)[2], d = (v)[3], e = (v)[4], f = (v)[5], g = (v)[6], \
+             hh = (v)[7];                                                                          \
+    uint32_t s, y = b ^ c
+#define ADD_VARS(h)                                                                                \
+    do {                                                                                           \
+        (h)[0] += a;                                                                               \
+        (h)[1] += b;                                                                               \
+        (h)[2] += c;                                                                               \
+        (h)[3] += d;                                                                               \
+        (h)[4] += e;                                                                               \
+        (h)[5] += f;                                                                               \
+        (h)[6] += g;                                                                               \
+        (h)[7] += hh;                                                                              \
     } while (0)
 
 static inline uint32_t load_be32(const uint8_t *p)
@@ -69,34 +93,71 @@ static inline void store_be32(uint8_t *p, uint32_t v)
     p[3] = (uint8_t)v;
 }
 
-/* Rounds t0..63 of one block (t0 = 0, or 8 after a prefix) from the working variables v (H itself
- * when t0 = 0), then H += them. head: the block's first eight words when already known (a prefix),
- * else NULL. */
-static void compress_from(uint32_t h[8], const uint32_t v[8], const uint32_t *head, const uint8_t block[64],
-                          int t0)
+/* h = H(h, block): all 64 rounds. */
+static void compress_full(uint32_t h[8], const uint8_t block[64])
 {
     uint32_t x[16];
-    for (int t = 0; t < 8; t++) x[t] = head ? head[t] : load_be32(block + 4 * t);
-    for (int t = 8; t < 16; t++) x[t] = load_be32(block + 4 * t);
-    uint32_t a = v[0], b = v[1], c = v[2], d = v[3], e = v[4], f = v[5], g = v[6], hh = v[7];
-    uint32_t s, y = b ^ c;
-    if (t0 == 0) EIGHT(0, WIN);
-    EIGHT(8, WIN);
+    for (int t = 0; t < 16; t++) x[t] = load_be32(block + 4 * t);
+    VARS_FROM(h);
+    EIGHT(0, KWIN);
+    EIGHT(8, KWIN);
     for (int t = 16; t < 64; t += 16) { /* t mod 16 = 0: every window index below is a constant */
-        EIGHT(t, SCHED);
-        EIGHT(t + 8, SCHED);
+        EIGHT(t, KSCHED);
+        EIGHT(t + 8, KSCHED);
     }
-    h[0] += a;
-    h[1] += b;
-    h[2] += c;
-    h[3] += d;
-    h[4] += e;
-    h[5] += f;
-    h[6] += g;
-    h[7] += hh;
+    ADD_VARS(h);
 }
 
-void sha256_compress(uint32_t h[8], const uint8_t block[64]) { compress_from(h, h, NULL, block, 0); }
+/* The first block, which starts with the prefix p (h = H0): rounds 8-63 from p's working
+ * variables, and W16..W22 from p's halves ws (so W0..W6 are never needed). */
+static void compress_keyed(uint32_t h[8], const sha256_prefix32_t *p, const uint8_t block[64])
+{
+    uint32_t x[16];
+    const uint32_t *ws = p->ws;
+    for (int t = 0; t < 7; t++) x[t] = 0u; /* not read: each is written (W16..W22) before use */
+    x[7] = p->w[7];
+    for (int t = 8; t < 16; t++) x[t] = load_be32(block + 4 * t);
+    VARS_FROM(p->v);
+    EIGHT(8, KWIN);
+    EIGHT(16, KSCHED_KEYED);
+    EIGHT(24, KSCHED_KEYED);
+    for (int t = 32; t < 64; t += 16) {
+        EIGHT(t, KSCHED);
+        EIGHT(t + 8, KSCHED);
+    }
+    ADD_VARS(h);
+}
+
+/* A last block with its data and the 0x80 byte in bytes 0..19: words 5..14 are zero (word 14 is
+ * the length's high half, zero below 512 MiB) and word 15 is the length [bit]; the zeros drop out
+ * of rounds 5..14 and of schedule words W16..W29. */
+static void compress_short_last(uint32_t h[8], const uint8_t block[64], uint32_t bits)
+{
+    uint32_t x[16];
+    for (int t = 0; t < 5; t++) x[t] = load_be32(block + 4 * t);
+    for (int t = 5; t < 15; t++) x[t] = 0u;
+    x[15] = bits;
+    VARS_FROM(h);
+    EIGHT(0, KWIN);
+    EIGHT(8, KWIN);
+    EIGHT(16, KSCHED);
+    EIGHT(24, KSCHED);
+    for (int t = 32; t < 64; t += 16) {
+        EIGHT(t, KSCHED);
+        EIGHT(t + 8, KSCHED);
+    }
+    ADD_VARS(h);
+}
+
+/* A block whose K[t] + W[t] are known: the padding-only block from the cache. */
+static void compress_table(uint32_t h[8], const uint32_t kw[64])
+{
+    VARS_FROM(h);
+    for (int t = 0; t < 64; t += 8) EIGHT(t, KTAB);
+    ADD_VARS(h);
+}
+
+void sha256_compress(uint32_t h[8], const uint8_t block[64]) { compress_full(h, block); }
 
 static const uint32_t H0[8] = {0x6a09e667u, 0xbb67ae85u, 0x3c6ef372u, 0xa54ff53au,
                                0x510e527fu, 0x9b05688cu, 0x1f83d9abu, 0x5be0cd19u}; /* section 5.3.3 */
@@ -105,11 +166,11 @@ void sha256_prefix32(sha256_prefix32_t *p, const uint8_t prefix[32])
 {
     memcpy(p->bytes, prefix, 32);
     uint32_t *w = p->w;
-#define W0(t) w[t]
+#define KW0(t) (K[t] + w[t])
     for (int t = 0; t < 8; t++) w[t] = load_be32(prefix + 4 * t);
-    uint32_t a = H0[0], b = H0[1], c = H0[2], d = H0[3], e = H0[4], f = H0[5], g = H0[6], hh = H0[7];
-    uint32_t s, y = b ^ c;
-    EIGHT(0, W0);
+    for (int t = 16; t <= 22; t++) p->ws[t - 16] = w[t - 16] + SSIG0(w[t - 15]);
+    VARS_FROM(H0);
+    EIGHT(0, KW0);
     const uint32_t v[8] = {a, b, c, d, e, f, g, hh};
     memcpy(p->v, v, sizeof v);
 }
@@ -119,6 +180,7 @@ void sha256_init_prefix32(sha256_ctx_t *c, const sha256_prefix32_t *p)
     memcpy(c->h, H0, sizeof H0);
     c->len = 32; /* block[0..31] stay unwritten: the first compression takes p->w instead */
     c->prefix = p;
+    c->pad = NULL;
 }
 
 void sha256_init(sha256_ctx_t *c)
@@ -126,13 +188,38 @@ void sha256_init(sha256_ctx_t *c)
     memcpy(c->h, H0, sizeof H0);
     c->len = 0;
     c->prefix = NULL;
+    c->pad = NULL;
+}
+
+void sha256_use_pad_cache(sha256_ctx_t *c, sha256_pad_cache_t *pad) { c->pad = pad; }
+
+/* K[t] + W[t] of the padding-only block of a message of `bits` bits, from the cache or computed
+ * into the entry used least recently. */
+static const uint32_t *pad_schedule(sha256_pad_cache_t *pc, uint64_t bits)
+{
+    for (int i = 0; i < 2; i++) {
+        if (pc->bits[i] == bits) {
+            pc->next = (uint8_t)(1 - i);
+            return pc->kw[i];
+        }
+    }
+    int i = pc->next & 1;
+    pc->next = (uint8_t)(1 - i);
+    pc->bits[i] = bits;
+    uint32_t w[64];
+    for (int t = 0; t < 14; t++) w[t] = 0u;
+    w[14] = (uint32_t)(bits >> 32);
+    w[15] = (uint32_t)bits;
+    for (int t = 16; t < 64; t++) w[t] = SSIG1(w[t - 2]) + w[t - 7] + SSIG0(w[t - 15]) + w[t - 16];
+    for (int t = 0; t < 64; t++) pc->kw[i][t] = K[t] + w[t];
+    return pc->kw[i];
 }
 
 /* The first block: from round 8 when it starts with a prefix whose rounds 0-7 are precomputed. */
 static void compress_block(sha256_ctx_t *c, const uint8_t block[64])
 {
-    if (c->prefix) compress_from(c->h, c->prefix->v, c->prefix->w, block, 8); /* block = prefix + ... */
-    else sha256_compress(c->h, block);
+    if (c->prefix) compress_keyed(c->h, c->prefix, block); /* block = prefix + ... */
+    else compress_full(c->h, block);
     c->prefix = NULL;
 }
 
@@ -153,19 +240,30 @@ void sha256_update(sha256_ctx_t *c, const void *data, size_t len)
     memcpy(c->block, p, len);
 }
 
+/* The last block with its bytes from `used` on zero but the length [bit] in its last 8. */
+static void compress_last(sha256_ctx_t *c, size_t used, uint64_t bits)
+{
+    memset(c->block + used, 0, 56u - used);
+    store_be32(c->block + 56, (uint32_t)(bits >> 32));
+    store_be32(c->block + 60, (uint32_t)bits);
+    compress_block(c, c->block);
+}
+
 void sha256_final(sha256_ctx_t *c, uint8_t *out, size_t n)
 {
     size_t used = (size_t)(c->len % 64u);
     uint64_t bits = c->len * 8u;
     c->block[used++] = 0x80u;
-    if (used > 56u) {
+    if (used > 56u) { /* no room for the length: a block of padding only follows */
         memset(c->block + used, 0, 64u - used);
         compress_block(c, c->block);
-        used = 0;
+        if (c->pad) compress_table(c->h, pad_schedule(c->pad, bits));
+        else compress_last(c, 0, bits);
+    } else if (used <= 20u && !c->prefix && (bits >> 32) == 0u) {
+        memset(c->block + used, 0, 20u - used);
+        compress_short_last(c->h, c->block, (uint32_t)bits);
+    } else {
+        compress_last(c, used, bits);
     }
-    memset(c->block + used, 0, 56u - used);
-    store_be32(c->block + 56, (uint32_t)(bits >> 32));
-    store_be32(c->block + 60, (uint32_t)bits);
-    compress_block(c, c->block);
     for (size_t k = 0; k < n && k < 32u; k++) out[k] = (uint8_t)(c->h[k / 4u] >> (24u - 8u * (k % 4u)));
 }

@@ -23,7 +23,8 @@
 #define MAVLINK_MAX_SIGNING_STREAMS 32
 /* The library's SHA-256 hook (mavlink_sha256.h: HAVE_MAVLINK_SHA256): its signing and its signature
  * check hash with lib/sha256 (docs/firmware.md "Cost"). Both start every hash with the 32-byte
- * key, so the first eight rounds, which depend on the key alone, are kept for the key last seen. */
+ * key, so what of the first block depends on the key alone is kept for the key last seen; and the
+ * schedule of a padding-only last block (BLIMP_STATE's, HEARTBEAT's) for the lengths last seen. */
 #include "lib/crc16.h"
 #define HAVE_CRC_ACCUMULATE /* checksum.h's hook: its CRC, by table (lib/crc16.h) */
 static inline void crc_accumulate(uint8_t data, uint16_t *crcAccum) { *crcAccum = crc16_mcrf4xx_step(*crcAccum, data); }
@@ -32,15 +33,26 @@ static inline void crc_accumulate(uint8_t data, uint16_t *crcAccum) { *crcAccum 
 typedef sha256_ctx_t mavlink_sha256_ctx;
 static sha256_prefix32_t key_rounds;
 static bool key_rounds_valid;
+static sha256_pad_cache_t pad_cache;
+/* The 32 bytes equal, compared a word at a time. */
+static inline bool same_key(const uint8_t *a, const void *b)
+{
+    uint32_t x[8], y[8], d = 0;
+    memcpy(x, a, sizeof x);
+    memcpy(y, b, sizeof y);
+    for (int k = 0; k < 8; k++) d |= x[k] ^ y[k];
+    return d == 0u;
+}
 static inline void mavlink_sha256_init(mavlink_sha256_ctx *m) { sha256_init(m); }
 static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, uint32_t len)
 {
     if (m->len == 0 && len == 32u) { /* the key (any 32-byte start is hashed the same way) */
-        if (!key_rounds_valid || memcmp(key_rounds.bytes, v, 32) != 0) {
+        if (!key_rounds_valid || !same_key(key_rounds.bytes, v)) {
             sha256_prefix32(&key_rounds, (const uint8_t *)v);
             key_rounds_valid = true;
         }
         sha256_init_prefix32(m, &key_rounds);
+        sha256_use_pad_cache(m, &pad_cache);
         return;
     }
     sha256_update(m, v, len);

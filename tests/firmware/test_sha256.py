@@ -1,6 +1,7 @@
 """firmware/lib/sha256 and lib/crc16 against references: Python's hashlib for SHA-256 (every length
 over the block and padding boundaries, split into updates of every shape MAVLink uses, with and
-without the precomputed 32-byte prefix) and the bitwise CRC-16/MCRF4XX step of the generated
+without the precomputed 32-byte prefix and the padding-block cache, so through each special case of
+the last block: short, padding only from the cache, the general one) and the bitwise CRC-16/MCRF4XX step of the generated
 checksum.h (as pymavlink's x25crc computes it) for the CRC table. The signatures the link makes
 and checks with them are compared with pymavlink's in test_link_signing.py and tests/dialect."""
 
@@ -21,7 +22,13 @@ class Ctx(C.Structure):
 
 class Prefix(C.Structure):
     """Mirror of sha256_prefix32_t."""
-    _fields_ = [("bytes", C.c_uint8 * 32), ("w", C.c_uint32 * 8), ("v", C.c_uint32 * 8)]
+    _fields_ = [("bytes", C.c_uint8 * 32), ("w", C.c_uint32 * 8), ("v", C.c_uint32 * 8),
+                ("ws", C.c_uint32 * 7)]
+
+
+class PadCache(C.Structure):
+    """Mirror of sha256_pad_cache_t."""
+    _fields_ = [("bits", C.c_uint64 * 2), ("kw", (C.c_uint32 * 64) * 2), ("next", C.c_uint8)]
 
 
 @pytest.fixture(scope="module")
@@ -31,16 +38,20 @@ def lib(fwlib):
     fwlib.sha256_final.argtypes = [C.POINTER(Ctx), C.c_char_p, C.c_size_t]
     fwlib.sha256_prefix32.argtypes = [C.POINTER(Prefix), C.c_char_p]
     fwlib.sha256_init_prefix32.argtypes = [C.POINTER(Ctx), C.POINTER(Prefix)]
+    fwlib.sha256_use_pad_cache.argtypes = [C.POINTER(Ctx), C.POINTER(PadCache)]
     return fwlib
 
 
-def digest(lib, parts: list[bytes], n: int = 32, prefix: bytes | None = None) -> bytes:
+def digest(lib, parts: list[bytes], n: int = 32, prefix: bytes | None = None,
+           pad: PadCache | None = None) -> bytes:
     ctx, pre = Ctx(), Prefix()
     if prefix is None:
         lib.sha256_init(C.byref(ctx))
     else:
         lib.sha256_prefix32(C.byref(pre), prefix)
         lib.sha256_init_prefix32(C.byref(ctx), C.byref(pre))
+    if pad is not None:
+        lib.sha256_use_pad_cache(C.byref(ctx), C.byref(pad))
     for p in parts:
         lib.sha256_update(C.byref(ctx), p, len(p))
     out = C.create_string_buffer(32)
@@ -60,9 +71,39 @@ def test_fips_examples(lib):
 
 @pytest.mark.parametrize("length", range(0, 200))
 def test_every_length_in_one_update(lib, length):
-    # every position of the 0x80 byte and of the length field, up to three blocks and a bit
+    # every position of the 0x80 byte and of the length field, up to three blocks and a bit: the
+    # short last block (data in bytes 0..19), the padding-only one, the general one
     data = bytes((7 * i + length) & 0xFF for i in range(length))
-    assert digest(lib, [data]) == hashlib.sha256(data).digest()
+    want = hashlib.sha256(data).digest()
+    assert digest(lib, [data]) == want
+    assert digest(lib, [data], pad=PadCache()) == want      # a padding-only block from the cache
+    key, rest = data[:32], data[32:]
+    if len(key) == 32:                                      # the first block from the prefix
+        assert digest(lib, [rest], prefix=key) == want
+        assert digest(lib, [rest], prefix=key, pad=PadCache()) == want
+
+
+def test_pad_cache_across_lengths(lib):
+    # one cache for many messages: hits, and misses that replace the entry used least recently,
+    # in an order that reuses each entry; every padding-only length (mod 64 in 56..63) and others
+    pad = PadCache()
+    rng = random.Random(42)
+    lengths = [56, 120, 56, 63, 120, 60, 60, 184, 56, 248, 119, 120, 40, 120, 1000, 56]
+    lengths += [rng.choice([56, 57, 62, 63, 120, 121, 127, 184, 30, 80]) for _ in range(200)]
+    for n in lengths:
+        data = rng.randbytes(n)
+        assert digest(lib, [data], pad=pad) == hashlib.sha256(data).digest(), n
+    assert set(pad.bits) <= {8 * n for n in lengths}
+
+
+def test_pad_cache_entry_is_used(lib):
+    # the cached schedule is what the padding-only block adds: spoil it and the digest changes
+    pad = PadCache()
+    data = bytes(range(60))
+    assert digest(lib, [data], pad=pad) == hashlib.sha256(data).digest()
+    entry = list(pad.bits).index(8 * 60)
+    pad.kw[entry][63] ^= 1
+    assert digest(lib, [data], pad=pad) != hashlib.sha256(data).digest()
 
 
 def test_random_splits(lib):
@@ -86,6 +127,21 @@ def test_prefix_equals_hashing_its_bytes(lib):
         assert digest(lib, parts, prefix=key) == want
         assert digest(lib, [key, *parts]) == want
         assert digest(lib, parts, n=6, prefix=key) == want[:6]  # MAVLink keeps 48 bits
+        assert digest(lib, parts, n=6, prefix=key, pad=PadCache()) == want[:6]  # the link's way
+
+
+def test_prefix_halves_are_the_schedules(lib):
+    # ws[t - 16] = W[t-16] + sigma0(W[t-15]) for t = 16..22 (FIPS 180-4 section 6.2.2 step 1)
+    def ror(x, n):
+        return ((x >> n) | (x << (32 - n))) & 0xFFFFFFFF
+
+    key = bytes(range(100, 132))
+    pre = Prefix()
+    lib.sha256_prefix32(C.byref(pre), key)
+    w = [int.from_bytes(key[4 * t:4 * t + 4], "big") for t in range(8)]
+    for t in range(16, 23):
+        x = w[t - 15]
+        assert pre.ws[t - 16] == (w[t - 16] + (ror(x, 7) ^ ror(x, 18) ^ (x >> 3))) & 0xFFFFFFFF
 
 
 def crc_step(crc: int, byte: int) -> int:
