@@ -58,7 +58,37 @@ static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, u
     sha256_update(m, v, len);
 }
 static inline void mavlink_sha256_final_48(mavlink_sha256_ctx *m, uint8_t result[6]) { sha256_final(m, result, 6); }
+/* The library's message-table look-up (mavlink_helpers.h MAVLINK_GET_MSG_ENTRY: a bisection over
+ * the dialect's ~230 ids, two or three per received frame) with the entry last found kept: a run of
+ * one message (the setpoints) finds it at once. Defined below, with the table. */
+#include <mavlink_types.h>
+#define MAVLINK_GET_MSG_ENTRY
+static const mavlink_msg_entry_t *mavlink_get_msg_entry(uint32_t msgid);
 #include <blimp/mavlink.h>
+
+static const mavlink_msg_entry_t *mavlink_get_msg_entry(uint32_t msgid)
+{
+    static const mavlink_msg_entry_t table[] = MAVLINK_MESSAGE_CRCS;
+    static const mavlink_msg_entry_t *last = &table[0];
+    if (last->msgid == msgid) return last;
+    uint32_t low = 0, high = sizeof table / sizeof table[0] - 1u; /* the library's bisection */
+    while (low < high) {
+        uint32_t mid = (low + 1u + high) / 2u;
+        if (msgid < table[mid].msgid) {
+            high = mid - 1u;
+            continue;
+        }
+        if (msgid > table[mid].msgid) {
+            low = mid;
+            continue;
+        }
+        low = mid;
+        break;
+    }
+    if (table[low].msgid != msgid) return NULL;
+    last = &table[low];
+    return last;
+}
 
 _Static_assert(LINK_SEVERITY_EMERGENCY == MAV_SEVERITY_EMERGENCY && LINK_SEVERITY_DEBUG == MAV_SEVERITY_DEBUG &&
                LINK_SEVERITY_WARNING == MAV_SEVERITY_WARNING, "LINK_SEVERITY_* must equal MAV_SEVERITY_*");
@@ -407,8 +437,8 @@ static void signing_tick(void)
 
 static uint64_t frame_timestamp(const mavlink_message_t *msg)
 {
-    uint64_t t = 0;
-    for (int k = 6; k >= 1; k--) t = (t << 8) | msg->signature[k];
+    uint64_t t = 0; /* 48 bits, little-endian: read as the library's own check reads them */
+    memcpy(&t, &msg->signature[1], 6);
     return t;
 }
 
@@ -487,10 +517,13 @@ static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, boo
     link_statustext(saved ? MAV_SEVERITY_NOTICE : MAV_SEVERITY_ERROR, saved ? what : "signing: key NOT saved");
 }
 
+/* The payload copied whole, not decoded (a memset and a memcpy of the frame's length): the parser
+ * zero-fills a frame shorter than the message, as the decode function would. */
+_Static_assert(sizeof(mavlink_blimp_setpoint_t) == MAVLINK_MSG_ID_BLIMP_SETPOINT_LEN, "packed, the whole payload");
 static void handle_setpoint(const mavlink_message_t *msg)
 {
     mavlink_blimp_setpoint_t m;
-    mavlink_msg_blimp_setpoint_decode(msg, &m);
+    memcpy(&m, _MAV_PAYLOAD(msg), sizeof m);
     if (!for_us(m.target_system, false)) return;
     commander_setpoint_t sp = {
         .mode = (vehicle_mode_t)m.mode, /* the commander refuses unknown modes */
