@@ -36,7 +36,8 @@ typedef struct {
     bool saturated;    /* last output was limited */
 } pid_state_t;
 
-/* Zero the integrator and forget the previous measurement. */
+/* Zero the integrator and forget the previous measurement: the reset state is all zeros, so a
+ * zeroed pid_state_t is a reset one (control_reset relies on it). */
 void pid_reset(pid_state_t *s);
 
 /* One step; returns the limited output. With a NaN/Inf input or dt_s not in (0, 1] the state is

@@ -32,6 +32,7 @@ typedef struct {
     bool limited;                            /* an output hit its limit on the last update */
 } swing_state_t;
 
+/* The reset state is all zeros, so a zeroed swing_state_t is a reset one (control_reset relies on it). */
 void swing_reset(swing_state_t *s);
 
 /* One step; writes the damping torques to the state (and returns the pitch torque). NaN/Inf

@@ -4,12 +4,12 @@
 
 #include <string.h>
 
+/* All zeros but the mode: the loops' and the swing reducer's reset states are zeros (pid.h,
+ * swing.h), so they are reset with the rest, the rotor outputs too (a disarmed blimp does this
+ * every iteration). */
 void control_reset(control_state_t *s)
 {
     memset(s, 0, sizeof *s);
-    pid_reset(&s->pitch);
-    pid_reset(&s->height);
-    swing_reset(&s->swing);
     s->mode = VEHICLE_MODE_HOLD;
 }
 
@@ -30,8 +30,7 @@ void control_update(control_state_t *s, const control_params_t *p, const control
                     float dt_s)
 {
     if (!in->armed || in->failsafe == FAILSAFE_ACTION_DISARM) {
-        control_reset(s);
-        memset(s->rotor, 0, sizeof s->rotor);
+        control_reset(s); /* rotor outputs zero */
         return;
     }
 

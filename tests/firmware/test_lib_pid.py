@@ -141,6 +141,13 @@ def test_reset_clears_integrator_and_history(lib):
     assert s.integral == 0.0 and not s.has_prev
 
 
+def test_reset_state_is_all_zeros(lib):
+    # control_reset zeroes its loops' states instead of resetting each (pid.h)
+    s = PidState.from_buffer_copy(b"\xa5" * C.sizeof(PidState))
+    lib.pid_reset(C.byref(s))
+    assert bytes(s) == bytes(C.sizeof(PidState))
+
+
 def test_height_loop_defaults_hold_height_in_a_simulated_blimp(lib):
     # Paper eq. 7 on a 0.2 kg (with added mass) blimp, 0.01 N of residual weight, linear drag:
     # reaches a 0.5 m height step without overshooting much and settles on it (integral trims).

@@ -83,6 +83,13 @@ def test_reducer_damps_pendulum_swing(lib, theta0, pitch_max_nm, min_ratio):
     assert max(abs(x) for x in off[-500:]) > 0.3 * theta0
 
 
+def test_reset_state_is_all_zeros(lib):
+    # control_reset zeroes the reducer's state instead of resetting it (swing.h)
+    s = SwingState.from_buffer_copy(b"\xa5" * C.sizeof(SwingState))
+    lib.swing_reset(C.byref(s))
+    assert bytes(s) == bytes(C.sizeof(SwingState))
+
+
 def test_torque_opposes_rate_in_both_axes(lib):
     p, s = default_params(lib), SwingState()
     lib.swing_reset(C.byref(s))
