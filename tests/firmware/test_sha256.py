@@ -1,8 +1,9 @@
 """firmware/lib/sha256 and lib/crc16 against references: Python's hashlib for SHA-256 (every length
 over the block and padding boundaries, split into updates of every shape MAVLink uses, with and
 without the precomputed 32-byte prefix and the padding-block cache, so through each special case of
-the last block: short, padding only from the cache, the general one) and the bitwise CRC-16/MCRF4XX step of the generated
-checksum.h (as pymavlink's x25crc computes it) for the CRC table. The signatures the link makes
+the last block: short, padding only from the cache, the general one) and the bitwise
+CRC-16/MCRF4XX step of the generated checksum.h (as pymavlink's x25crc computes it) for the CRC
+table. The signatures the link makes
 and checks with them are compared with pymavlink's in test_link_signing.py and tests/dialect."""
 
 from __future__ import annotations
