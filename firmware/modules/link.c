@@ -22,8 +22,9 @@
  * slot; when they are full a new stream, such as the ground station after our reboot, is refused. */
 #define MAVLINK_MAX_SIGNING_STREAMS 32
 /* The library's SHA-256 hook (mavlink_sha256.h: HAVE_MAVLINK_SHA256): its signing and its signature
- * check hash with lib/sha256 (docs/firmware.md "Signing cost"). Both start every hash with the 32-byte
- * key, so the first eight rounds, which depend on the key alone, are kept for the key last seen. */
+ * check hash with lib/sha256 (docs/firmware.md "Cost"). Both start every hash with the 32-byte
+ * key, so what of the first block depends on the key alone is kept for the key last seen; and the
+ * schedule of a padding-only last block (BLIMP_STATE's, HEARTBEAT's) for the lengths last seen. */
 #include "lib/crc16.h"
 #define HAVE_CRC_ACCUMULATE /* checksum.h's hook: its CRC, by table (lib/crc16.h) */
 static inline void crc_accumulate(uint8_t data, uint16_t *crcAccum) { *crcAccum = crc16_mcrf4xx_step(*crcAccum, data); }
@@ -32,21 +33,62 @@ static inline void crc_accumulate(uint8_t data, uint16_t *crcAccum) { *crcAccum 
 typedef sha256_ctx_t mavlink_sha256_ctx;
 static sha256_prefix32_t key_rounds;
 static bool key_rounds_valid;
+static sha256_pad_cache_t pad_cache;
+/* The 32 bytes equal, compared a word at a time. */
+static inline bool same_key(const uint8_t *a, const void *b)
+{
+    uint32_t x[8], y[8], d = 0;
+    memcpy(x, a, sizeof x);
+    memcpy(y, b, sizeof y);
+    for (int k = 0; k < 8; k++) d |= x[k] ^ y[k];
+    return d == 0u;
+}
 static inline void mavlink_sha256_init(mavlink_sha256_ctx *m) { sha256_init(m); }
 static inline void mavlink_sha256_update(mavlink_sha256_ctx *m, const void *v, uint32_t len)
 {
     if (m->len == 0 && len == 32u) { /* the key (any 32-byte start is hashed the same way) */
-        if (!key_rounds_valid || memcmp(key_rounds.bytes, v, 32) != 0) {
+        if (!key_rounds_valid || !same_key(key_rounds.bytes, v)) {
             sha256_prefix32(&key_rounds, (const uint8_t *)v);
             key_rounds_valid = true;
         }
         sha256_init_prefix32(m, &key_rounds);
+        sha256_use_pad_cache(m, &pad_cache);
         return;
     }
     sha256_update(m, v, len);
 }
 static inline void mavlink_sha256_final_48(mavlink_sha256_ctx *m, uint8_t result[6]) { sha256_final(m, result, 6); }
+/* The library's message-table look-up (mavlink_helpers.h MAVLINK_GET_MSG_ENTRY: a bisection over
+ * the dialect's ~230 ids, two or three per received frame) with the entry last found kept: a run of
+ * one message (the setpoints) finds it at once. Defined below, with the table. */
+#include <mavlink_types.h>
+#define MAVLINK_GET_MSG_ENTRY
+static const mavlink_msg_entry_t *mavlink_get_msg_entry(uint32_t msgid);
 #include <blimp/mavlink.h>
+
+static const mavlink_msg_entry_t *mavlink_get_msg_entry(uint32_t msgid)
+{
+    static const mavlink_msg_entry_t table[] = MAVLINK_MESSAGE_CRCS;
+    static const mavlink_msg_entry_t *last = &table[0];
+    if (last->msgid == msgid) return last;
+    uint32_t low = 0, high = sizeof table / sizeof table[0] - 1u; /* the library's bisection */
+    while (low < high) {
+        uint32_t mid = (low + 1u + high) / 2u;
+        if (msgid < table[mid].msgid) {
+            high = mid - 1u;
+            continue;
+        }
+        if (msgid > table[mid].msgid) {
+            low = mid;
+            continue;
+        }
+        low = mid;
+        break;
+    }
+    if (table[low].msgid != msgid) return NULL;
+    last = &table[low];
+    return last;
+}
 
 _Static_assert(LINK_SEVERITY_EMERGENCY == MAV_SEVERITY_EMERGENCY && LINK_SEVERITY_DEBUG == MAV_SEVERITY_DEBUG &&
                LINK_SEVERITY_WARNING == MAV_SEVERITY_WARNING, "LINK_SEVERITY_* must equal MAV_SEVERITY_*");
@@ -395,8 +437,8 @@ static void signing_tick(void)
 
 static uint64_t frame_timestamp(const mavlink_message_t *msg)
 {
-    uint64_t t = 0;
-    for (int k = 6; k >= 1; k--) t = (t << 8) | msg->signature[k];
+    uint64_t t = 0; /* 48 bits, little-endian: read as the library's own check reads them */
+    memcpy(&t, &msg->signature[1], 6);
     return t;
 }
 
@@ -475,10 +517,13 @@ static void handle_setup_signing(uint8_t port, const mavlink_message_t *msg, boo
     link_statustext(saved ? MAV_SEVERITY_NOTICE : MAV_SEVERITY_ERROR, saved ? what : "signing: key NOT saved");
 }
 
+/* The payload copied whole, not decoded (a memset and a memcpy of the frame's length): the parser
+ * zero-fills a frame shorter than the message, as the decode function would. */
+_Static_assert(sizeof(mavlink_blimp_setpoint_t) == MAVLINK_MSG_ID_BLIMP_SETPOINT_LEN, "packed, the whole payload");
 static void handle_setpoint(const mavlink_message_t *msg)
 {
     mavlink_blimp_setpoint_t m;
-    mavlink_msg_blimp_setpoint_decode(msg, &m);
+    memcpy(&m, _MAV_PAYLOAD(msg), sizeof m);
     if (!for_us(m.target_system, false)) return;
     commander_setpoint_t sp = {
         .mode = (vehicle_mode_t)m.mode, /* the commander refuses unknown modes */
@@ -686,6 +731,40 @@ static void rejected(uint8_t port, const mavlink_message_t *msg, uint8_t signing
     }
 }
 
+/* The payload, and the signature but its last byte, of the frame being parsed, in one piece: what
+ * the library's parser (mavlink_frame_char_buffer, states GOT_MSGID3 and SIGNATURE_WAIT*) does to
+ * them byte by byte, the same stores, CRC and state, without a call per byte. The header, the CRC
+ * and the last signature byte (which runs the check) go through the library. Returns the bytes
+ * taken, 0 when the parser is in any other state. */
+static size_t take_run(mavlink_message_t *rx, mavlink_status_t *st, const uint8_t *p, size_t n)
+{
+    size_t k;
+    if (st->parse_state == MAVLINK_PARSE_STATE_GOT_MSGID3 && st->packet_idx < rx->len) {
+        k = (size_t)(rx->len - st->packet_idx);
+        if (k > n) k = n;
+        uint8_t *dst = (uint8_t *)_MAV_PAYLOAD_NON_CONST(rx) + st->packet_idx;
+        uint16_t crc = rx->checksum;
+        for (size_t i = 0; i < k; i++) {
+            dst[i] = p[i];
+            crc = crc16_mcrf4xx_step(crc, p[i]);
+        }
+        rx->checksum = crc;
+        st->packet_idx = (uint8_t)(st->packet_idx + k);
+        if (st->packet_idx == rx->len) st->parse_state = MAVLINK_PARSE_STATE_GOT_PAYLOAD;
+    } else if ((st->parse_state == MAVLINK_PARSE_STATE_SIGNATURE_WAIT ||
+                st->parse_state == MAVLINK_PARSE_STATE_SIGNATURE_WAIT_BAD_CRC) &&
+               st->signature_wait > 1u && st->signature_wait <= MAVLINK_SIGNATURE_BLOCK_LEN) {
+        k = (size_t)st->signature_wait - 1u;
+        if (k > n) k = n;
+        memcpy(&rx->signature[MAVLINK_SIGNATURE_BLOCK_LEN - st->signature_wait], p, k);
+        st->signature_wait = (uint8_t)(st->signature_wait - k);
+    } else {
+        return 0;
+    }
+    st->msg_received = MAVLINK_FRAMING_INCOMPLETE;
+    return k;
+}
+
 static void receive(uint8_t port)
 {
     uint8_t buf[64];
@@ -698,8 +777,14 @@ static void receive(uint8_t port)
         size_t n = hal_serial_read(port, buf, budget < sizeof buf ? budget : sizeof buf);
         if (n == 0) break;
         budget -= n;
-        for (size_t k = 0; k < n; k++) {
-            uint8_t r = mavlink_frame_char_buffer(rx, mavlink_get_channel_status(chan), buf[k], NULL, NULL);
+        mavlink_status_t *st = mavlink_get_channel_status(chan);
+        for (size_t k = 0; k < n;) {
+            size_t run = take_run(rx, st, buf + k, n - k);
+            if (run) {
+                k += run;
+                continue;
+            }
+            uint8_t r = mavlink_frame_char_buffer(rx, st, buf[k++], NULL, NULL);
             if (r == MAVLINK_FRAMING_INCOMPLETE) continue;
             uint8_t sig = (uint8_t)L.signing.last_status; /* set by the library's check of this frame */
             L.signing.last_status = MAVLINK_SIGNING_STATUS_NONE; /* (only that check writes it) */
