@@ -6,7 +6,8 @@
 #   make bench   every benchmark in bench/, one result line each
 #   make sitl    the firmware built for the simulator board (the shared library blimp-sitl loads)
 #   make firmware  the cross build for the flight board
-#   make fuzz    every libFuzzer harness for FUZZ_SECONDS (default 60) each (docs/fuzzing.md)
+#   make fuzz    every libFuzzer harness for FUZZ_SECONDS (default 60) or FUZZ_RUNS executions each
+#                (FUZZ_ARGS=--parallel: at once; docs/fuzzing.md)
 SHELL := /bin/bash
 BUILD := build
 VENV := .venv
@@ -57,7 +58,7 @@ firmware: venv
 fuzz: venv dialect
 	@$(SETUP) debs build fuzz
 	@$(MAKE) --no-print-directory fuzz-build
-	@$(PY) fuzz/run.py --seconds $(FUZZ_SECONDS)
+	@$(PY) fuzz/run.py --seconds $(FUZZ_SECONDS) $(if $(FUZZ_RUNS),--runs $(FUZZ_RUNS)) $(FUZZ_ARGS)
 
 clean:
 	rm -rf $(BUILD)

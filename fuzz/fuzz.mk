@@ -1,6 +1,7 @@
 # libFuzzer harnesses over the firmware's link (docs/fuzzing.md), included by the top-level Makefile
 # after firmware/firmware.mk. The real firmware (portable sources + boards/host) is compiled once
-# with clang under ASan + UBSan and libFuzzer's coverage, and linked into each harness:
+# with clang under ASan + UBSan and libFuzzer's coverage, its state in sections of its own
+# (fuzz/fw_state.h), and linked into each harness:
 #   build/fuzz/link_raw      (a) raw bytes into both serial ports
 #   build/fuzz/link_frames   (b) valid frames from a custom mutator, unkeyed link
 #   build/fuzz/link_keyed    (c) the same on a keyed link, frames signed by the harness
@@ -15,10 +16,15 @@ FUZZ_FW_OBJS := $(patsubst %.c,$(FUZZ_BUILD)/obj/%.o,$(FW_HOST_SRCS))
 FUZZ_COMMON := $(FUZZ_BUILD)/obj/fuzz/fw_harness.o
 FUZZ_TARGETS := $(FUZZ_BUILD)/link_raw $(FUZZ_BUILD)/link_frames $(FUZZ_BUILD)/link_keyed
 
-$(FUZZ_BUILD)/obj/%.o: %.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h $(FUZZ_DIR)/coverage_ignore.txt $(DIALECT_STAMP) \
-                       $(FW_GENERATED) $(FUZZ_DIR)/fuzz.mk
+# Every static variable of a firmware file goes into the sections that the harness saves after boot
+# and copies back before each input (fuzz/fw_state.h; docs/fuzzing.md "Throughput").
+FUZZ_FW_STATE := -include $(FUZZ_DIR)/fw_state.h
+$(FUZZ_FW_OBJS): FUZZ_STATE_FLAGS := $(FUZZ_FW_STATE)
+
+$(FUZZ_BUILD)/obj/%.o: %.c $(FW_HEADERS) $(FUZZ_DIR)/fw_harness.h $(FUZZ_DIR)/fw_state.h $(FUZZ_DIR)/coverage_ignore.txt \
+                       $(DIALECT_STAMP) $(FW_GENERATED) $(FUZZ_DIR)/fuzz.mk
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) -c -o $@ $<
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(FUZZ_STATE_FLAGS) -c -o $@ $<
 
 # Under ASan + UBSan but without coverage feedback: the pure algorithms of firmware/lib (SHA-256,
 # CRC, filters, mixer: tested on their own, their loop counters would only feed the fuzzer noise)
@@ -42,5 +48,5 @@ fuzz-build: dialect $(FUZZ_TARGETS)
 # For tests/fuzz (mutant builds of one firmware file against the objects above).
 .PHONY: fuzz-print-flags
 fuzz-print-flags:
-	@echo "CC=$(FUZZ_CC)"; echo "CFLAGS=$(FUZZ_CFLAGS)"; echo "LDFLAGS=$(FUZZ_SAN) -fsanitize=fuzzer"; \
+	@echo "CC=$(FUZZ_CC)"; echo "CFLAGS=$(FUZZ_CFLAGS) $(FUZZ_FW_STATE)"; echo "LDFLAGS=$(FUZZ_SAN) -fsanitize=fuzzer"; \
 	  echo "OBJS=$(FUZZ_FW_OBJS)"

@@ -1,24 +1,50 @@
-/* What every libFuzzer harness of the firmware's link shares (docs/fuzzing.md; issue 10): boot the
- * real firmware (portable sources + boards/host) afresh for each input, run main-loop iterations with
- * simulated time and quiet sensors, and check the properties that must hold after every iteration:
- * every parameter finite and within [min, max], every rotor command finite and within [-1, 1], and
- * every frame the blimp sends well formed. A broken property prints why and aborts (a crash). */
+/* What every libFuzzer harness of the firmware's link shares (docs/fuzzing.md; issues 10, 18): the
+ * real firmware (portable sources + boards/host), booted once; before each input its whole static
+ * state is copied back as it was after that boot (fw_state.h), which FUZZ_CHECK_RESET proves equal
+ * to a fresh boot. Main-loop iterations with simulated time and quiet sensors, and the properties
+ * that must hold after every iteration: every parameter finite and within [min, max], every rotor
+ * command finite and within [-1, 1], and every frame the blimp sends well formed. A broken property
+ * prints why and aborts (a crash). */
 #pragma once
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 
 #define FUZZ_DT_US 10000u /* one main-loop period at the default LOOP_RATE_HZ = 100 */
+/* Bytes the link reads per port and iteration (LINK_RX_BUDGET of firmware/modules/link.c): what a
+ * harness injects between two iterations stays within it, so that one iteration handles all of it. */
+#define FUZZ_RX_BUDGET 1024u
 
-/* Power on with erased storage at time 0. */
+/* A harness: the boot sequence it runs once (power on, then what every input starts from), the run
+ * of one input, and its own state that the boot sequence sets and the run changes. */
+typedef struct {
+    void (*boot)(void);
+    void (*run)(const uint8_t *data, size_t size);
+    void *state;
+    size_t state_size;
+} fuzz_harness_t;
+
+/* One input: the firmware and the harness's state copied back as the boot sequence left them (run
+ * at the first call), the run, then fuzz_end's checks. With FUZZ_CHECK_RESET set in the
+ * environment, each input is run twice, after that copy and after a fresh boot (the firmware's
+ * memory as the process started, then the boot sequence), and every iteration of the two must
+ * leave the same firmware memory and send the same bytes (else a property failure). */
+int fuzz_execute(const fuzz_harness_t *h, const uint8_t *data, size_t size);
+
+/* Power on with erased storage at time 0 (the start of a boot sequence). */
 void fuzz_boot(void);
 /* Bytes from the ground station on a port (what does not fit the receive buffer is dropped). */
 void fuzz_inject(uint8_t port, const uint8_t *data, size_t len);
+/* How many more bytes the blimp's parser on this port takes into a frame it has started (0: it is
+ * between frames), by a mirror of the MAVLink library's framing over everything injected. */
+size_t fuzz_open_frame(uint8_t port);
+/* End a frame left open with that many zero bytes, as line idle would (nothing when none is). */
+void fuzz_close_frame(uint8_t port);
+/* Bytes injected on a port since the last iteration. */
+size_t fuzz_pending(uint8_t port);
 /* Advance the clock by dt_us, run one main-loop iteration, drain and check what the blimp sent, and
  * check the invariants. */
 void fuzz_step(uint64_t dt_us);
-/* The end of an input: the checks that fuzz_step makes only when something changed, made again. */
-void fuzz_end(void);
 uint64_t fuzz_now_us(void);
 /* Abort with a message naming the broken property (libFuzzer then saves the input). */
 _Noreturn void fuzz_fail(const char *fmt, ...) __attribute__((format(printf, 1, 2)));

@@ -35,7 +35,8 @@ size_t LLVMFuzzerMutate(uint8_t *data, size_t size, size_t max_size);
  * record = ctl, frame (0xFD, len, incompat, compat, seq, sysid, compid, msgid[3], payload[len],
  *          crc[2], and 13 signature bytes when incompat says signed)
  * ctl bit 0: port (0 radio, 1 wired); bits 1-2: how the harness sends it (SEND_*); bits 3-5: extra
- * main-loop iterations after it; bits 6-7: then a jump of the clock (JUMP_US). */
+ * main-loop iterations after it; bits 6-7: then a jump of the clock (JUMP_US). A record with neither
+ * shares its main-loop iteration with the records that follow it (see run). */
 enum { SEND_AS_IS = 0, SEND_SIGNED = 1, SEND_WRONG_KEY = 2, SEND_REPLAY = 3 };
 static const uint64_t JUMP_US[4] = {0u, 300000u, 1500000u, 6000000u};
 #define MAX_RECORDS 24
@@ -132,7 +133,6 @@ static struct {
     stream_t streams[64];     /* what it signed, per stream, since the blimp's last SETUP_SIGNING */
     int n_streams;
     uint32_t signing_setups;
-    bool dirty[HAL_SERIAL_PORTS]; /* a frame sent as is may have left the blimp's parser mid-frame */
 } G;
 
 static void read_slot(uint8_t out[SLOT_IDENTITY_LEN])
@@ -158,16 +158,11 @@ static stream_t *stream_of(const mavlink_message_t *m, uint8_t link_id, bool add
  * stream whose timestamp we do not know and cannot make too old). */
 static bool send_record(record_t *r, uint8_t port, int how, const uint8_t *frame, size_t frame_len)
 {
-    if (how == SEND_AS_IS) {
+    if (how == SEND_AS_IS) { /* unknown incompat flags make the parser drop it and resync inside it */
         fuzz_inject(port, frame, frame_len);
-        G.dirty[port] = true; /* unknown incompat flags make the parser drop it and resync inside it */
         return true;
     }
-    if (G.dirty[port]) { /* close any frame left open, so that the signed frame is parsed whole */
-        static const uint8_t zeros[MAVLINK_MAX_PACKET_LEN];
-        fuzz_inject(port, zeros, sizeof zeros);
-        G.dirty[port] = false;
-    }
+    fuzz_close_frame(port); /* end any frame left open, so that the signed frame is parsed whole */
     uint8_t slot[SLOT_IDENTITY_LEN];
     read_slot(slot);
     mavlink_signing_t s;
@@ -273,6 +268,7 @@ static void boot(void)
     mavlink_setup_signing_t s = {.initial_timestamp = TS_2026, .target_system = 1, .target_component = 1};
     memcpy(s.secret_key, KEY, sizeof KEY);
     mavlink_msg_setup_signing_encode(255, 190, &r.msg, &s);
+    r.msg.seq = 0; /* not the library's channel counter, which goes on from boot to boot */
     uint8_t buf[MAVLINK_MAX_PACKET_LEN + 1];
     size_t n = finalize_record(&r, NULL, buf, sizeof buf);
     fuzz_inject(HAL_SERIAL_WIRED, buf + 1, n - 1);
@@ -284,40 +280,55 @@ static void boot(void)
     G.signing_setups = link_stats()->signing_setups;
 }
 
-int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+/* Records are handled in batches, one main-loop iteration each, as a burst of frames arrives. A
+ * record ends its batch (the iteration runs after it) when it asks for time (extra iterations, a
+ * clock jump), when it is checked on its own (a refusal on a keyed link: the snapshot before it, the
+ * check after), or when the harness must see its effect before it makes the next record (a
+ * SETUP_SIGNING: the key and whether the link is keyed; nothing else changes them), and the batch
+ * ends before a record that would not fit one iteration's receive budget. */
+static void run(const uint8_t *data, size_t size)
 {
     static record_t recs[MAX_RECORDS];
     size_t at[MAX_RECORDS], len[MAX_RECORDS];
     int n = parse_records(data, size, recs, at, len);
-    if (n == 0) return -1;
-    boot();
     for (int k = 0; k < n; k++) {
         record_t *r = &recs[k];
         uint8_t port = r->ctl & 1u;
         int how = (r->ctl >> 1) & 3;
-        bool keyed = link_signing_active();
+        unsigned extra = (r->ctl >> 3) & 7u;
+        uint64_t jump = JUMP_US[r->ctl >> 6];
+        bool alone = link_signing_active() && how != SEND_SIGNED;
+        bool pending = fuzz_pending(0) + fuzz_pending(1) > 0;
+        if (pending && (alone || fuzz_pending(port) + fuzz_open_frame(port) + MAVLINK_MAX_PACKET_LEN > FUZZ_RX_BUDGET))
+            fuzz_step(FUZZ_DT_US);
         snapshot_t before;
-        if (keyed) snap(&before);
+        if (alone) snap(&before);
         bool sent = send_record(r, port, how, data + at[k], len[k]);
-        fuzz_step(FUZZ_DT_US); /* one iteration takes the whole frame (budget 1024 bytes) */
         S.records++;
         S.by_how[how]++;
-        if (keyed && sent && how != SEND_SIGNED) {
+        if (!(alone || extra || jump || r->msg.msgid == MAVLINK_MSG_ID_SETUP_SIGNING)) continue;
+        fuzz_step(FUZZ_DT_US); /* one iteration takes the batch (within the budget) */
+        if (alone && sent) {
             check_refused(&before, r, port);
             S.checked++;
             if (r->msg.msgid == MAVLINK_MSG_ID_SETUP_SIGNING) S.keyed_checked_setup++;
         }
-        for (unsigned e = (r->ctl >> 3) & 7u; e > 0; e--) fuzz_step(FUZZ_DT_US);
-        uint64_t jump = JUMP_US[r->ctl >> 6];
+        for (unsigned e = extra; e > 0; e--) fuzz_step(FUZZ_DT_US);
         if (jump) fuzz_step(jump);
         if (link_stats()->signing_setups != G.signing_setups) { /* a new key: new streams */
             G.signing_setups = link_stats()->signing_setups;
             G.n_streams = 0;
         }
     }
+    if (fuzz_pending(0) + fuzz_pending(1) > 0) fuzz_step(FUZZ_DT_US); /* the last batch */
     fuzz_step(2000000u); /* the parameter save and the timeouts are due */
-    fuzz_end();
-    return 0;
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    static const fuzz_harness_t harness = {boot, run, &G, sizeof G};
+    if (parse_records(data, size, NULL, NULL, NULL) == 0) return -1;
+    return fuzz_execute(&harness, data, size);
 }
 
 /* ---- the mutator ---------------------------------------------------------------------------- */

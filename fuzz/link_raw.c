@@ -9,11 +9,14 @@
 
 #define SLICE 300u /* more than the longest frame (280 bytes), less than one iteration's budget */
 
-int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+static void boot(void)
 {
-    if (size > 16384) return -1; /* keep the input out of the corpus: more is only more of the same */
     fuzz_boot();
     fuzz_step(FUZZ_DT_US);
+}
+
+static void run(const uint8_t *data, size_t size)
+{
     for (size_t at = 0; at < size; at += SLICE) {
         size_t n = size - at < SLICE ? size - at : SLICE;
         fuzz_inject(0, data + at, n);
@@ -22,12 +25,16 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         fuzz_step(FUZZ_DT_US);
     }
     /* a frame left open swallows what follows; end it, as line idle would, and let timers run */
-    static const uint8_t zeros[SLICE] = {0};
-    fuzz_inject(0, zeros, sizeof zeros);
-    fuzz_inject(1, zeros, sizeof zeros);
-    for (int k = 0; k < 3; k++) fuzz_step(FUZZ_DT_US);
+    fuzz_close_frame(0);
+    fuzz_close_frame(1);
+    fuzz_step(FUZZ_DT_US);
     fuzz_step(2000000u); /* the parameter save and the setpoint timeout are due */
     fuzz_step(6000000u); /* and the link-loss failsafe */
-    fuzz_end();
-    return 0;
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    static const fuzz_harness_t harness = {boot, run, NULL, 0};
+    if (size > 16384) return -1; /* keep the input out of the corpus: more is only more of the same */
+    return fuzz_execute(&harness, data, size);
 }

@@ -1,9 +1,11 @@
-"""Runs the link fuzzers (docs/fuzzing.md; issue 10): `make fuzz` calls this after building them.
-Each harness first replays every regression input of fuzz/regressions/<harness>/, then fuzzes for
---seconds from the seed corpus (fuzz/make_corpus.py) and what earlier runs found
-(build/fuzz/corpus/), printing a progress line every 10 s and one result line at the end:
-executions, coverage, crashes. A crash leaves its input in build/fuzz/artifacts/<harness>/;
-fix the firmware, then commit the input to fuzz/regressions/<harness>/.
+"""Runs the link fuzzers (docs/fuzzing.md; issues 10, 18): `make fuzz` calls this after building
+them. Each harness first replays every regression input of fuzz/regressions/<harness>/, then fuzzes
+for --seconds (or --runs executions: a campaign) from the seed corpus (fuzz/make_corpus.py) and
+what earlier runs found (build/fuzz/corpus/), printing a progress line every 10 s (every minute in
+a long run) and one result line per harness at the end: executions, rate, coverage, crashes; then
+the total. --parallel runs the harnesses at once, one core each. A crash leaves its input in
+build/fuzz/artifacts/<harness>/; fix the firmware, then commit the input to
+fuzz/regressions/<harness>/.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import re
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,13 +72,15 @@ def _crash_lines(text: str) -> list[str]:
     return [ln.strip() for ln in text.splitlines() if any(k in ln for k in keys)][:3]
 
 
-def replay(harness: str, inputs: list[Path], exe: Path | None = None) -> Result:
-    """Run each input once (libFuzzer given files runs them and exits; non-zero on a crash)."""
+def replay(harness: str, inputs: list[Path], exe: Path | None = None,
+           env: dict[str, str] | None = None) -> Result:
+    """Run each input once, in order, in one process (libFuzzer given files runs them and exits;
+    non-zero on a crash)."""
     res = Result(harness, regressions=len(inputs))
     if not inputs:
         return res
     proc = subprocess.run([str(exe or binary(harness)), *map(str, inputs)], capture_output=True,
-                          text=True, env={**os.environ, **SAN_ENV}, timeout=300)
+                          text=True, env={**os.environ, **SAN_ENV, **(env or {})}, timeout=300)
     res.log = proc.stderr
     res.execs = len(re.findall(r"^Executed ", proc.stderr, re.M))
     if proc.returncode != 0:
@@ -85,8 +90,9 @@ def replay(harness: str, inputs: list[Path], exe: Path | None = None) -> Result:
 
 def fuzz(harness: str, seconds: float | None = None, runs: int | None = None,
          corpus: Path | None = None, exe: Path | None = None, progress: bool = False,
-         seed: int | None = None) -> Result:
-    """Fuzz one harness from its corpus folder for `seconds` or `runs` executions."""
+         seed: int | None = None, env: dict[str, str] | None = None) -> Result:
+    """Fuzz one harness from its corpus folder for `seconds` or `runs` executions (both: whichever
+    comes first)."""
     corpus = corpus or BUILD / "corpus" / harness
     corpus.mkdir(parents=True, exist_ok=True)
     artifacts = BUILD / "artifacts" / harness
@@ -99,10 +105,11 @@ def fuzz(harness: str, seconds: float | None = None, runs: int | None = None,
     cmd += [str(corpus)]
     before = set(artifacts.iterdir())
     res = Result(harness)
+    progress_s = 60.0 if (seconds or 0) > 600 or (runs or 0) > 5_000_000 else 10.0
     started = last = time.monotonic()
     log = []
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, **SAN_ENV, "FUZZ_STATS": "1"})
+                            env={**os.environ, **SAN_ENV, "FUZZ_STATS": "1", **(env or {})})
     assert proc.stderr is not None
     for line in proc.stderr:
         log.append(line)
@@ -113,11 +120,13 @@ def fuzz(harness: str, seconds: float | None = None, runs: int | None = None,
         s = _STAT.match(line)
         if s and s[1] == "number_of_executed_units":
             res.execs = int(s[2])
-        if progress and time.monotonic() - last >= 10.0:
+        if progress and time.monotonic() - last >= progress_s:
             last = time.monotonic()
             total = f"/{seconds:.0f}" if seconds else ""
-            print(f"  {harness}: {last - started:.0f}{total} s, {res.execs} executions, "
-                  f"coverage {res.cov}, corpus {res.corpus}", flush=True)
+            goal = f"/{runs}" if runs else ""
+            print(f"  {harness}: {last - started:.0f}{total} s, {res.execs}{goal} executions "
+                  f"({res.execs / (last - started):.0f}/s), coverage {res.cov}, "
+                  f"features {res.features}, corpus {res.corpus}", flush=True)
     proc.wait()
     res.seconds = time.monotonic() - started
     res.log = "".join(log)
@@ -129,40 +138,59 @@ def fuzz(harness: str, seconds: float | None = None, runs: int | None = None,
     return res
 
 
+def campaign(h: str, seconds: float | None, runs: int | None) -> tuple[bool, list[str]]:
+    """Replay the regression inputs, then fuzz; the lines to print at the end."""
+    reg = replay(h, regression_inputs(h))
+    if reg.crashes:
+        return True, [f"fuzz {h}: a regression input fails again: {reg.crashes[0]}"]
+    what = f"{runs} executions" if runs else f"{seconds:.0f} s"
+    print(f"fuzz {h}: {reg.regressions} regression inputs pass; fuzzing for {what}", flush=True)
+    res = fuzz(h, seconds=None if runs else seconds, runs=runs, progress=True)
+    res.regressions = reg.regressions
+    lines = [res.line()]
+    lines += [f"  {res.stats}"] if res.stats else []
+    lines += [f"  {c}" for c in res.crashes]
+    lines += [f"  input: {art.relative_to(REPO)}  (reproduce: {binary(h).relative_to(REPO)} "
+              f"{art.relative_to(REPO)}; after the fix, copy it to fuzz/regressions/{h}/)"
+              for art in res.artifacts]
+    return bool(res.crashes), lines
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=float(os.environ.get("FUZZ_SECONDS", 60)))
+    p.add_argument("--runs", type=int, default=int(os.environ.get("FUZZ_RUNS", 0)) or None,
+                   help="executions per harness instead of --seconds (a campaign)")
+    p.add_argument("--parallel", action="store_true",
+                   help="the harnesses at once, one process (one core) each")
     p.add_argument("--harness", action="append", choices=HARNESSES,
                    help="only this harness (repeatable); default: all")
     a = p.parse_args(argv)
     from fuzz import make_corpus
 
     make_corpus.write(BUILD / "corpus")
-    failed = False
-    for h in a.harness or HARNESSES:
+    harnesses = a.harness or list(HARNESSES)
+    for h in harnesses:
         if not binary(h).exists():
             print(f"fuzz {h}: {binary(h)} missing (make fuzz-build)", file=sys.stderr)
             return 2
-        reg = replay(h, regression_inputs(h))
-        if reg.crashes:
-            print(f"fuzz {h}: a regression input fails again: {reg.crashes[0]}")
-            failed = True
-            continue
-        print(f"fuzz {h}: {reg.regressions} regression inputs pass; fuzzing for {a.seconds:.0f} s",
-              flush=True)
-        res = fuzz(h, seconds=a.seconds, progress=True)
-        res.regressions = reg.regressions
-        print(res.line(), flush=True)
-        if res.stats:
-            print(f"  {res.stats}", flush=True)
-        for c in res.crashes:
-            print(f"  {c}")
-        for art in res.artifacts:
-            print(f"  input: {art.relative_to(REPO)}  (reproduce: {binary(h).relative_to(REPO)} "
-                  f"{art.relative_to(REPO)}; after the fix, copy it to "
-                  f"fuzz/regressions/{h}/)")
-        failed = failed or bool(res.crashes)
-    return 1 if failed else 0
+    started = time.monotonic()
+    if a.parallel:
+        with ThreadPoolExecutor(len(harnesses)) as pool:
+            results = list(pool.map(lambda h: campaign(h, a.seconds, a.runs), harnesses))
+    else:
+        results = []
+        for h in harnesses:
+            results.append(campaign(h, a.seconds, a.runs))
+            print("\n".join(results[-1][1]), flush=True)
+    if a.parallel:
+        for _, lines in results:
+            print("\n".join(lines), flush=True)
+    total = sum(int(m[1]) for _, lines in results for ln in lines[:1]
+                for m in [re.search(r": (\d+) executions", ln)] if m)
+    print(f"fuzz: {total} executions in {time.monotonic() - started:.0f} s, "
+          f"crashes {'yes' if any(f for f, _ in results) else 0}", flush=True)
+    return 1 if any(f for f, _ in results) else 0
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
-"""Smoke runs of the libFuzzer harnesses over the firmware's link (fuzz/; docs/fuzzing.md; issue
-10): every regression input in fuzz/regressions/ passes, each harness fuzzes a few seconds from the
-seed corpus without a sanitizer report or a broken property, the custom mutator only writes frames
-with a valid CRC, and each property is shown to fail on a firmware broken on purpose (a mutant
-build of one file), so that a quiet fuzzer means something. `make fuzz` runs them for longer.
+"""Smoke runs of the libFuzzer harnesses over the firmware's link (fuzz/; docs/fuzzing.md; issues
+10, 18): every regression input in fuzz/regressions/ passes, each harness fuzzes a few seconds from
+the seed corpus without a sanitizer report or a broken property, the custom mutator only writes
+frames with a valid CRC, the reset between inputs equals a fresh boot (and the check of that fails
+when a firmware file's state is left out of the reset), and each property is shown to fail on a
+firmware broken on purpose (a mutant build of one file), so that a quiet fuzzer means something.
+`make fuzz` runs them for longer.
 """
 
 from __future__ import annotations
@@ -110,6 +112,37 @@ def test_mutator_keeps_every_frame_valid(harnesses, seeds, tmp_path, dialect):
         assert getattr(dialect, f"MAVLINK_MSG_ID_{name}") in ids, name
 
 
+# ---- the reset between inputs is complete ---------------------------------------------------------
+# Before each input the harness copies the firmware's whole static memory back as it was after boot
+# (fuzz/fw_state.h). With FUZZ_CHECK_RESET it runs every input twice, after that copy (and thus after
+# the input before it) and after a fresh boot (the memory as the process started, then the boot
+# sequence), and fails unless every iteration leaves the same firmware memory and sends the same bytes.
+
+RESET_RUNS = {"link_raw": 1500, "link_frames": 800, "link_keyed": 600}
+
+
+@pytest.mark.parametrize("harness", fr.HARNESSES)
+def test_reset_equals_a_fresh_boot(harnesses, seeds, tmp_path, harness):
+    # every input the fuzzer makes in a short run from the seeds, each after the one before it
+    corpus = tmp_path / "corpus"
+    shutil.copytree(seeds / harness, corpus)
+    res = fr.fuzz(harness, runs=RESET_RUNS[harness], corpus=corpus, seed=SEED,
+                  env={"FUZZ_CHECK_RESET": "1"})
+    assert not res.crashes, "\n".join(res.crashes) + "\n" + res.log[-3000:]
+    assert res.execs >= RESET_RUNS[harness]
+
+
+def test_reset_check_catches_state_left_out_of_the_copy(harnesses, seeds, tmp_path):
+    # link.c built without fw_state.h: its state (counters, sequence numbers, timers) survives the copy
+    exe = mutant("link_frames", "firmware/modules/link.c", [], tmp_path,
+                 drop_flags=("-include", "fuzz/fw_state.h"))
+    pair = [seeds / "link_frames" / "seed_session", seeds / "link_frames" / "seed_param_list"]
+    res = fr.replay("link_frames", pair, exe=exe, env={"FUZZ_CHECK_RESET": "1"})
+    assert res.crashes and "reset: iteration" in res.log, res.log[-2000:]
+    # the same pair passes on the real build
+    assert not fr.replay("link_frames", pair, env={"FUZZ_CHECK_RESET": "1"}).crashes
+
+
 # ---- every property can fail: mutant firmware, one file changed, and an input that shows it -----
 
 def _flags() -> dict[str, list[str]]:
@@ -119,9 +152,10 @@ def _flags() -> dict[str, list[str]]:
     return {k: v.split() for k, v in kv.items()}
 
 
-def mutant(harness: str, source: str, edits: list[tuple[str, str]], tmp_path: Path) -> Path:
+def mutant(harness: str, source: str, edits: list[tuple[str, str]], tmp_path: Path,
+           drop_flags: tuple[str, ...] = ()) -> Path:
     """The harness linked against the fuzz build's objects, with `source` (a firmware file)
-    recompiled after the textual edits (each must apply)."""
+    recompiled after the textual edits (each must apply), without the flags in drop_flags."""
     text = (REPO / source).read_text()
     for old, new in edits:
         assert old in text, f"{source} no longer contains {old!r}: update this mutant"
@@ -129,8 +163,10 @@ def mutant(harness: str, source: str, edits: list[tuple[str, str]], tmp_path: Pa
     src = tmp_path / Path(source).name
     src.write_text(text)
     flags = _flags()
+    cflags = [f for f in flags["CFLAGS"] if f not in drop_flags]
+    assert len(cflags) == len(flags["CFLAGS"]) - len(drop_flags), "a flag to drop is not there"
     obj = tmp_path / (src.stem + ".o")
-    subprocess.run([flags["CC"][0], *flags["CFLAGS"], f"-I{REPO / Path(source).parent}", "-c",
+    subprocess.run([flags["CC"][0], *cflags, f"-I{REPO / Path(source).parent}", "-c",
                     "-o", str(obj), str(src)], cwd=REPO, check=True, capture_output=True)
     replaced = OBJ / Path(source).with_suffix(".o")
     objs = [REPO / p for p in flags["OBJS"] if REPO / p != replaced]
