@@ -112,11 +112,12 @@ def test_mutator_keeps_every_frame_valid(harnesses, seeds, tmp_path, dialect):
         assert getattr(dialect, f"MAVLINK_MSG_ID_{name}") in ids, name
 
 
-# ---- the reset between inputs is complete ---------------------------------------------------------
-# Before each input the harness copies the firmware's whole static memory back as it was after boot
-# (fuzz/fw_state.h). With FUZZ_CHECK_RESET it runs every input twice, after that copy (and thus after
-# the input before it) and after a fresh boot (the memory as the process started, then the boot
-# sequence), and fails unless every iteration leaves the same firmware memory and sends the same bytes.
+# ---- the reset between inputs is complete -------------------------------------------------------
+# Before each input the harness copies the firmware's whole static memory back as it was after
+# boot (fuzz/fw_state.h). With FUZZ_CHECK_RESET it runs every input twice, after that copy (and thus
+# after the input before it) and after a fresh boot (the memory as the process started, then the
+# boot sequence), and fails unless every iteration leaves the same firmware memory and sends the
+# same bytes.
 
 RESET_RUNS = {"link_raw": 1500, "link_frames": 800, "link_keyed": 600}
 
@@ -133,7 +134,8 @@ def test_reset_equals_a_fresh_boot(harnesses, seeds, tmp_path, harness):
 
 
 def test_reset_check_catches_state_left_out_of_the_copy(harnesses, seeds, tmp_path):
-    # link.c built without fw_state.h: its state (counters, sequence numbers, timers) survives the copy
+    # link.c built without fw_state.h: its state (counters, sequence numbers, timers) outlives
+    # the copy
     exe = mutant("link_frames", "firmware/modules/link.c", [], tmp_path,
                  drop_flags=("-include", "fuzz/fw_state.h"))
     pair = [seeds / "link_frames" / "seed_session", seeds / "link_frames" / "seed_param_list"]
