@@ -19,22 +19,11 @@
 
 #include <blimp/mavlink.h>
 
-/* The firmware's parser state on one port as far as framing goes (MAVLink library
- * mavlink_frame_char_buffer: what it does with each byte does not depend on CRCs or keys). */
-typedef struct {
-    uint8_t phase; /* FRAMING_* */
-    bool v2;
-    uint8_t len;
-    uint16_t left; /* bytes still to come in FRAMING_COUNT */
-} framing_t;
-enum { FRAMING_IDLE = 0, FRAMING_LEN, FRAMING_FLAGS, FRAMING_COUNT };
-
 static struct {
     uint64_t now_us;
     uint32_t tx_dropped;
     uint32_t params_gen;     /* the parameter generation last checked */
-    framing_t rx[HAL_SERIAL_PORTS];
-    size_t pending[HAL_SERIAL_PORTS];
+    size_t pending[HAL_SERIAL_PORTS]; /* bytes injected since the last iteration */
 } H;
 
 _Noreturn void fuzz_fail(const char *fmt, ...)
@@ -130,50 +119,9 @@ void fuzz_boot(void)
     check_params();
 }
 
-static void framing_byte(framing_t *f, uint8_t c)
-{
-    switch (f->phase) {
-    case FRAMING_IDLE:
-        if (c == MAVLINK_STX || c == MAVLINK_STX_MAVLINK1) {
-            f->v2 = c == MAVLINK_STX;
-            f->phase = FRAMING_LEN;
-        }
-        break;
-    case FRAMING_LEN: /* then seq, sysid, compid, msgid (v1: 1 byte), payload, CRC */
-        f->len = c;
-        f->left = (uint16_t)(4u + c + 2u);
-        f->phase = f->v2 ? FRAMING_FLAGS : FRAMING_COUNT;
-        break;
-    case FRAMING_FLAGS: /* an unknown incompat flag drops the frame here */
-        f->left = (uint16_t)(f->left + 1u + 2u + ((c & MAVLINK_IFLAG_SIGNED) ? MAVLINK_SIGNATURE_BLOCK_LEN : 0u));
-        f->phase = (c & ~MAVLINK_IFLAG_MASK) ? FRAMING_IDLE : FRAMING_COUNT;
-        break;
-    default:
-        if (--f->left == 0) f->phase = FRAMING_IDLE;
-        break;
-    }
-}
-
 void fuzz_inject(uint8_t port, const uint8_t *data, size_t len)
 {
-    size_t n = host_serial_inject(port, data, len);
-    for (size_t k = 0; k < n; k++) framing_byte(&H.rx[port], data[k]);
-    H.pending[port] += n;
-}
-
-size_t fuzz_open_frame(uint8_t port)
-{
-    framing_t f = H.rx[port];
-    size_t n = 0;
-    for (; f.phase != FRAMING_IDLE; n++) framing_byte(&f, 0);
-    return n;
-}
-
-void fuzz_close_frame(uint8_t port)
-{
-    static const uint8_t zeros[MAVLINK_MAX_PACKET_LEN];
-    size_t n = fuzz_open_frame(port);
-    if (n) fuzz_inject(port, zeros, n);
+    H.pending[port] += host_serial_inject(port, data, len);
 }
 
 size_t fuzz_pending(uint8_t port) { return H.pending[port]; }
@@ -213,23 +161,18 @@ static struct {
     uint64_t step[2][TRACE_MAX];  /* per iteration: the firmware's memory and what it sent */
 } T;
 
-/* CRC-16/MCRF4XX (X.25) by table: the ground station's own, not the firmware's lib/crc16. */
-static uint16_t gs_crc_table[256];
-
-static void gs_crc_init(void)
-{
-    for (unsigned b = 0; b < 256u; b++) {
-        uint16_t c = (uint16_t)b;
-        for (int k = 0; k < 8; k++) c = (c & 1u) ? (uint16_t)((c >> 1) ^ 0x8408u) : (uint16_t)(c >> 1);
-        gs_crc_table[b] = c;
-    }
-}
-
-static uint16_t gs_crc_step(uint16_t crc, uint8_t b) { return (uint16_t)((crc >> 8) ^ gs_crc_table[(crc ^ b) & 0xFFu]); }
-
 /* Everything the blimp sent in this iteration: whole MAVLink 2 frames with a good CRC, one after the
- * other from the first byte, the last one ending with the iteration. */
+ * other from the first byte, the last one ending with the iteration, as a second parser, the ground
+ * station's (the MAVLink library's mavlink_frame_char_buffer, with its own CRC), reads them byte by
+ * byte. Each port's output of an iteration starts between frames (the iteration before must have
+ * ended there, or cut a frame when the transmit buffer was full), so the parser starts afresh for
+ * each, its state on the stack. */
 static uint8_t out_buf[HOST_SERIAL_BUF];
+
+static bool between_frames(const mavlink_status_t *st)
+{
+    return st->parse_state == MAVLINK_PARSE_STATE_UNINIT || st->parse_state == MAVLINK_PARSE_STATE_IDLE;
+}
 
 static uint64_t check_output(uint64_t hash)
 {
@@ -239,23 +182,19 @@ static uint64_t check_output(uint64_t hash)
     for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
         size_t n = host_serial_take(p, out_buf, sizeof out_buf); /* all of it: the buffer's size */
         if (T.on) hash = raw_hash(mix(hash, p), out_buf, n);
-        for (size_t at = 0; whole && at < n;) {
-            const uint8_t *f = out_buf + at;
-            if (f[0] != MAVLINK_STX)
-                fuzz_fail("port %u: the blimp sent a byte outside any frame (0x%02x)", p, f[0]);
-            if (n - at < MAVLINK_NUM_NON_PAYLOAD_BYTES) fuzz_fail("port %u: the blimp's output ends inside a frame", p);
-            if (f[2] & ~MAVLINK_IFLAG_MASK) fuzz_fail("port %u: the blimp sent unknown incompat flags 0x%02x", p, f[2]);
-            size_t body = MAVLINK_CORE_HEADER_LEN + 1u + f[1]; /* magic .. payload */
-            size_t size = body + 2u + ((f[2] & MAVLINK_IFLAG_SIGNED) ? MAVLINK_SIGNATURE_BLOCK_LEN : 0u);
-            if (n - at < size) fuzz_fail("port %u: the blimp's output ends inside a frame", p);
-            const mavlink_msg_entry_t *e = mavlink_get_msg_entry((uint32_t)f[7] | ((uint32_t)f[8] << 8) | ((uint32_t)f[9] << 16));
-            uint16_t crc = 0xFFFFu;
-            for (size_t k = 1; k < body; k++) crc = gs_crc_step(crc, f[k]);
-            if (e) crc = gs_crc_step(crc, e->crc_extra);
-            if (!e || (crc & 0xFFu) != f[body] || (crc >> 8) != f[body + 1u])
+        if (!whole) continue;
+        mavlink_status_t st;
+        mavlink_message_t msg;
+        memset(&st, 0, sizeof st);
+        memset(&msg, 0, sizeof msg);
+        for (size_t k = 0; k < n; k++) {
+            if (between_frames(&st) && out_buf[k] != MAVLINK_STX)
+                fuzz_fail("port %u: the blimp sent a byte outside any frame (0x%02x)", p, out_buf[k]);
+            /* no copy of each frame out of the parser (NULL, NULL): only the framing result is used */
+            if (mavlink_frame_char_buffer(&msg, &st, out_buf[k], NULL, NULL) == MAVLINK_FRAMING_BAD_CRC)
                 fuzz_fail("port %u: the blimp sent a frame with a bad CRC", p);
-            at += size;
         }
+        if (!between_frames(&st)) fuzz_fail("port %u: the blimp's output ends inside a frame", p);
     }
     return hash;
 }
@@ -292,6 +231,31 @@ void fuzz_step(uint64_t dt_us)
     }
 }
 
+int fuzz_close_frames(unsigned ports)
+{
+    static const uint8_t zeros[MAVLINK_MAX_PACKET_LEN]; /* more than any frame's rest */
+    int steps = 0;
+    bool unread = false, open = false;
+    for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) unread |= ((ports >> p) & 1u) && H.pending[p] > 0;
+    if (unread) { /* the parser is asked about bytes it has read */
+        fuzz_step(FUZZ_DT_US);
+        steps++;
+    }
+    for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
+        if (((ports >> p) & 1u) && !link_rx_idle(p)) {
+            fuzz_inject(p, zeros, sizeof zeros);
+            open = true;
+        }
+    }
+    if (!open) return steps;
+    fuzz_step(FUZZ_DT_US);
+    for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
+        if (((ports >> p) & 1u) && !link_rx_idle(p))
+            fuzz_fail("harness: %zu zero bytes left the blimp's parser on port %u inside a frame", sizeof zeros, p);
+    }
+    return steps + 1;
+}
+
 static void run_checked(const fuzz_harness_t *h, const uint8_t *data, size_t size)
 {
     h->run(data, size);
@@ -303,7 +267,6 @@ int fuzz_execute(const fuzz_harness_t *h, const uint8_t *data, size_t size)
     static bool booted, check_reset;
     static void *state;
     if (!booted) {
-        gs_crc_init();
         regions_init();
         h->boot();
         for (int k = 0; k < 2; k++) raw_copy(regions[k].booted, regions[k].start, regions[k].size);

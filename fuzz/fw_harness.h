@@ -25,7 +25,7 @@ typedef struct {
 } fuzz_harness_t;
 
 /* One input: the firmware and the harness's state copied back as the boot sequence left them (run
- * at the first call), the run, then fuzz_end's checks. With FUZZ_CHECK_RESET set in the
+ * at the first call), the run, then the parameter check once more. With FUZZ_CHECK_RESET set in the
  * environment, each input is run twice, after that copy and after a fresh boot (the firmware's
  * memory as the process started, then the boot sequence), and every iteration of the two must
  * leave the same firmware memory and send the same bytes (else a property failure). */
@@ -35,11 +35,13 @@ int fuzz_execute(const fuzz_harness_t *h, const uint8_t *data, size_t size);
 void fuzz_boot(void);
 /* Bytes from the ground station on a port (what does not fit the receive buffer is dropped). */
 void fuzz_inject(uint8_t port, const uint8_t *data, size_t len);
-/* How many more bytes the blimp's parser on this port takes into a frame it has started (0: it is
- * between frames), by a mirror of the MAVLink library's framing over everything injected. */
-size_t fuzz_open_frame(uint8_t port);
-/* End a frame left open with that many zero bytes, as line idle would (nothing when none is). */
-void fuzz_close_frame(uint8_t port);
+/* End the frames that the blimp's parsers have left open on the ports in `ports` (bit n: port n), as
+ * line idle would, so that the next byte they read is read between frames. Whether a frame is open
+ * is the firmware's to say (link_rx_idle, the MAVLink library's parse state) about bytes it has
+ * read: when any are pending on those ports, an iteration reads them first. Only where a frame is
+ * open, MAVLINK_MAX_PACKET_LEN zero bytes (more than the rest of any frame) and the iteration that
+ * reads them, after which the parser must be between frames. Returns the iterations run (0 to 2). */
+int fuzz_close_frames(unsigned ports);
 /* Bytes injected on a port since the last iteration. */
 size_t fuzz_pending(uint8_t port);
 /* Advance the clock by dt_us, run one main-loop iteration, drain and check what the blimp sent, and

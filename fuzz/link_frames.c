@@ -133,6 +133,7 @@ static struct {
     stream_t streams[64];     /* what it signed, per stream, since the blimp's last SETUP_SIGNING */
     int n_streams;
     uint32_t signing_setups;
+    bool dirty[HAL_SERIAL_PORTS]; /* a frame sent as is since the parser was last made idle */
 } G;
 
 static void read_slot(uint8_t out[SLOT_IDENTITY_LEN])
@@ -158,11 +159,11 @@ static stream_t *stream_of(const mavlink_message_t *m, uint8_t link_id, bool add
  * stream whose timestamp we do not know and cannot make too old). */
 static bool send_record(record_t *r, uint8_t port, int how, const uint8_t *frame, size_t frame_len)
 {
-    if (how == SEND_AS_IS) { /* unknown incompat flags make the parser drop it and resync inside it */
+    if (how == SEND_AS_IS) {
         fuzz_inject(port, frame, frame_len);
+        G.dirty[port] = true; /* unknown incompat flags make the parser drop it and resync inside it */
         return true;
     }
-    fuzz_close_frame(port); /* end any frame left open, so that the signed frame is parsed whole */
     uint8_t slot[SLOT_IDENTITY_LEN];
     read_slot(slot);
     mavlink_signing_t s;
@@ -284,8 +285,10 @@ static void boot(void)
  * record ends its batch (the iteration runs after it) when it asks for time (extra iterations, a
  * clock jump), when it is checked on its own (a refusal on a keyed link: the snapshot before it, the
  * check after), or when the harness must see its effect before it makes the next record (a
- * SETUP_SIGNING: the key and whether the link is keyed; nothing else changes them), and the batch
- * ends before a record that would not fit one iteration's receive budget. */
+ * SETUP_SIGNING: the key and whether the link is keyed; nothing else changes them). The batch ends
+ * before a record that would not fit one iteration's receive budget, and before a record not sent as
+ * is on a port that one sent as is has left unread: the firmware's parser is asked whether that left
+ * a frame open (fuzz_close_frames), about bytes it has read. */
 static void run(const uint8_t *data, size_t size)
 {
     static record_t recs[MAX_RECORDS];
@@ -297,9 +300,13 @@ static void run(const uint8_t *data, size_t size)
         int how = (r->ctl >> 1) & 3;
         unsigned extra = (r->ctl >> 3) & 7u;
         uint64_t jump = JUMP_US[r->ctl >> 6];
+        if (how != SEND_AS_IS && G.dirty[port]) { /* end any frame left open: this one is parsed whole */
+            fuzz_close_frames(1u << port);
+            G.dirty[port] = false;
+        }
         bool alone = link_signing_active() && how != SEND_SIGNED;
         bool pending = fuzz_pending(0) + fuzz_pending(1) > 0;
-        if (pending && (alone || fuzz_pending(port) + fuzz_open_frame(port) + MAVLINK_MAX_PACKET_LEN > FUZZ_RX_BUDGET))
+        if (pending && (alone || fuzz_pending(port) + MAVLINK_MAX_PACKET_LEN > FUZZ_RX_BUDGET))
             fuzz_step(FUZZ_DT_US);
         snapshot_t before;
         if (alone) snap(&before);

@@ -24,10 +24,9 @@ static void run(const uint8_t *data, size_t size)
         fuzz_inject(1, data + at, n);
         fuzz_step(FUZZ_DT_US);
     }
-    /* a frame left open swallows what follows; end it, as line idle would, and let timers run */
-    fuzz_close_frame(0);
-    fuzz_close_frame(1);
-    fuzz_step(FUZZ_DT_US);
+    /* a frame left open swallows what follows; end it, as line idle would, and let timers run for
+     * one iteration (the one that reads the zeros, when a frame was open) */
+    if (fuzz_close_frames(3u) == 0) fuzz_step(FUZZ_DT_US);
     fuzz_step(2000000u); /* the parameter save and the setpoint timeout are due */
     fuzz_step(6000000u); /* and the link-loss failsafe */
 }

@@ -865,3 +865,11 @@ void link_update(uint64_t now_us)
 const link_stats_t *link_stats(void) { return &L.stats; }
 bool link_signing_active(void) { return L.keyed; }
 uint64_t link_signing_timestamp(void) { return L.signing.timestamp; }
+
+/* Read here: the library's channel status array is static to this translation unit. */
+bool link_rx_idle(uint8_t port)
+{
+    if (port >= HAL_SERIAL_PORTS) return false;
+    uint8_t state = mavlink_get_channel_status(link_chan(port))->parse_state;
+    return state == MAVLINK_PARSE_STATE_IDLE || state == MAVLINK_PARSE_STATE_UNINIT;
+}

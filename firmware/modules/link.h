@@ -48,3 +48,8 @@ const link_stats_t *link_stats(void);
 bool link_signing_active(void);
 /* [10 us since 2015-01-01] the signing timestamp the next signed frame will carry. */
 uint64_t link_signing_timestamp(void);
+/* True when the MAVLink parser of a serial port is between frames (the library's parse state IDLE,
+ * or UNINIT before the first frame byte it has seen: the two are one state to the parser), so that
+ * the next byte it reads may start a frame; false inside a frame and for a port that does not exist.
+ * For the fuzz harnesses (fuzz/fw_harness.c), which end a frame left open before sending one whole. */
+bool link_rx_idle(uint8_t port);

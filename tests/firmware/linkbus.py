@@ -74,6 +74,7 @@ def bind(lib: ctypes.CDLL) -> ctypes.CDLL:
         "link_stats": ([], ctypes.POINTER(LinkStats)),
         "link_signing_active": ([], ctypes.c_bool),
         "link_signing_timestamp": ([], u64),
+        "link_rx_idle": ([u8], ctypes.c_bool),
         "commander_reset": ([], None),
     }
     for name, (args, res) in sigs.items():

@@ -306,3 +306,20 @@ def test_heartbeat_is_critical_and_armed_in_failsafe(blimp, mav, dialect):
     assert beat.system_status == dialect.MAV_STATE_CRITICAL
     assert beat.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED
     assert any("failsafe on" in t for t in lb.texts(msgs))
+
+
+def test_rx_idle_only_between_frames(blimp, mav, dialect):
+    """link_rx_idle (the fuzz harnesses ask it before a frame that must be read whole): the port's
+    parser is between frames after boot, after bytes that start no frame and after a whole frame,
+    not after part of one; the other port is not affected; a port that does not exist is never idle.
+    """
+    frame = lb.heartbeat(dialect, mav)
+    assert blimp.lib.link_rx_idle(lb.RADIO) and blimp.lib.link_rx_idle(lb.WIRED)
+    blimp.send(b"\x00\x55")  # no start byte: still between frames
+    assert blimp.lib.link_rx_idle(lb.RADIO)
+    blimp.send(frame[:5])
+    assert not blimp.lib.link_rx_idle(lb.RADIO)
+    assert blimp.lib.link_rx_idle(lb.WIRED)
+    blimp.send(frame[5:])
+    assert blimp.lib.link_rx_idle(lb.RADIO)
+    assert not blimp.lib.link_rx_idle(2)
