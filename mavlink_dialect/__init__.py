@@ -30,6 +30,10 @@ XML_PATH = Path(__file__).resolve().parent / "blimp.xml"
 REPO_ROOT = XML_PATH.parent.parent
 # Message ids 42600..42649 are this dialect's block (free of the public dialects).
 ID_BLOCK = range(42600, 42650)
+# Standard messages blimp.xml carries as word-for-word copies of upstream MAVLink, because the
+# pinned pymavlink's XML lacks them: id -> (name, upstream CRC extra). Same CRC extra, same frames.
+UPSTREAM_COPIES = {300: ("PROTOCOL_VERSION", 217), 435: ("AVAILABLE_MODES", 134),
+                   436: ("CURRENT_MODE", 193)}
 
 
 def build_dir() -> Path:
@@ -83,14 +87,15 @@ def xml_digest() -> str:
 
 
 # Connect-time compatibility check (docs/dialect.md "Compatibility"): the firmware reports these
-# 8 bytes in AUTOPILOT_VERSION.flight_custom_version (build/firmware/gen/dialect_checksum.h).
+# 8 ASCII hex digits in AUTOPILOT_VERSION.flight_custom_version (build/firmware/gen/dialect_checksum.h).
 CHECKSUM_LEN = 8
 
 
 def dialect_checksum() -> bytes:
-    """The first 8 bytes of the SHA-256 of blimp.xml: what a blimp built from this checkout
-    reports in AUTOPILOT_VERSION.flight_custom_version."""
-    return hashlib.sha256(XML_PATH.read_bytes()).digest()[:CHECKSUM_LEN]
+    """The first 8 hex digits of the SHA-256 of blimp.xml, in ASCII (QGroundControl shows this
+    field as text): what a blimp built from this checkout reports in
+    AUTOPILOT_VERSION.flight_custom_version."""
+    return xml_digest()[:CHECKSUM_LEN].encode("ascii")
 
 
 def dialect_mismatch(flight_custom_version, sysid: int | None = None) -> str | None:
@@ -101,8 +106,10 @@ def dialect_mismatch(flight_custom_version, sysid: int | None = None) -> str | N
     if reported == ours:
         return None
     who = f"blimp {sysid}" if sysid is not None else "the blimp"
-    built = "an unknown dialect" if not any(reported) else f"dialect {reported.hex()}"
-    return (f"{who} was built with {built}, this ground station speaks dialect {ours.hex()} "
+    text = reported.decode("ascii", "replace")
+    built = ("an unknown dialect" if not any(reported) else
+             f"dialect {text}" if text.isalnum() else f"dialect bytes {reported.hex()}")
+    return (f"{who} was built with {built}, this ground station speaks dialect {ours.decode()} "
             f"({XML_PATH.name}): flash it with this checkout's firmware "
             f"(make firmware, then blimp-flash write build/firmware/stm32f405/blimp.hex "
             f"--port PORT)")

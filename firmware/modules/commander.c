@@ -36,6 +36,7 @@ void commander_reset(void)
 }
 
 commander_state_t *commander_state(void) { return &cmd; }
+vehicle_mode_t commander_requested_mode(void) { return cmd.sp.mode; }
 void commander_set_limits(const commander_limits_t *lim) { limits = *lim; }
 
 void commander_count_rejected_setpoint(void)

@@ -30,5 +30,7 @@ void commander_link_activity(uint64_t now_us);
 bool commander_arm(bool arm, uint64_t now_us);
 /* Start a gyro-bias calibration (blimp must be still); returns false when armed. */
 bool commander_calibrate_gyro(uint64_t now_us);
+/* The mode the last valid setpoint (or mode command) asked for; the failsafe may fly HOLD instead. */
+vehicle_mode_t commander_requested_mode(void);
 /* A setpoint the link refused before decoding it (e.g. unsigned on a keyed link). */
 void commander_count_rejected_setpoint(void);

@@ -12,6 +12,7 @@
 #include "hal/storage.h"
 #include "hal/system.h"
 #include "commander.h"
+#include "gcs.h"
 #include "dialect_checksum.h" /* generated: DIALECT_CHECKSUM_BYTES (firmware.mk) */
 #include "hil.h"
 #include "params.h"
@@ -171,7 +172,7 @@ static void refusal_text(uint8_t port, const char *text)
     if (L.refusal_text_sent && (int64_t)(L.now_us - L.refusal_text_us) < (int64_t)LINK_REFUSAL_TEXT_US) return;
     L.refusal_text_sent = true;
     L.refusal_text_us = L.now_us;
-    send_statustext_port(port, MAV_SEVERITY_WARNING, text);
+    send_statustext_port(port, MAV_SEVERITY_ERROR, text); /* they name signing: QGC's signing flow stops on ERROR */
 }
 
 /* "a" + "b" (+ "c") into a STATUSTEXT-sized buffer. */
@@ -185,16 +186,9 @@ static void text3(char *out, size_t cap, const char *a, const char *b, const cha
     out[n] = '\0';
 }
 
-static uint8_t mav_param_type(param_type_t type)
-{
-    switch (type) {
-    case PARAM_TYPE_INT32: return MAV_PARAM_TYPE_INT32;
-    case PARAM_TYPE_UINT8: return MAV_PARAM_TYPE_UINT8;
-    default: return MAV_PARAM_TYPE_REAL32;
-    }
-}
-
-/* PARAM_VALUE, int types C-cast into the float (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST). */
+/* PARAM_VALUE: every value as MAV_PARAM_TYPE_REAL32, the integer ones too (exact: gen_params.py keeps
+ * int32 ranges within +-2^24), so that every station decodes it alike (QGroundControl decodes
+ * C-cast integers for ArduPilot only; MAVProxy knows no bytewise). params.toml keeps the types. */
 static void send_param_value(uint8_t port, param_id_t id)
 {
     const param_def_t *def = param_def(id);
@@ -202,7 +196,7 @@ static void send_param_value(uint8_t port, param_id_t id)
     mavlink_message_t msg;
     prepare_chan(port);
     mavlink_msg_param_value_pack_chan(L.sysid, LINK_COMPID, link_chan(port), &msg, def->name, param_get(id),
-                                      mav_param_type(def->type), PARAM_COUNT, (uint16_t)id);
+                                      MAV_PARAM_TYPE_REAL32, PARAM_COUNT, (uint16_t)id);
     write_frame(port, &msg);
 }
 
@@ -282,10 +276,13 @@ static void send_autopilot_version(uint8_t port)
 {
     static const uint8_t none[8] = {0};
     /* flight_custom_version: the dialect this image was built with, checked by the ground station
-     * at connect time (docs/dialect.md "Compatibility"). */
-    static const uint8_t dialect[8] = DIALECT_CHECKSUM_BYTES;
+     * at connect time (docs/dialect.md "Compatibility"): ASCII, the first 8 hex digits of the
+     * checksum, as QGroundControl shows a git hash there. */
+    static const char dialect_hex[] = DIALECT_CHECKSUM_HEX;
+    uint8_t dialect[8];
+    memcpy(dialect, dialect_hex, sizeof dialect);
     static const uint8_t uid2[18] = {0};
-    uint64_t caps = MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
+    uint64_t caps = MAV_PROTOCOL_CAPABILITY_MAVLINK2; /* parameters: REAL32 only, neither encoding bit */
     mavlink_message_t msg;
     prepare_chan(port);
     mavlink_msg_autopilot_version_pack_chan(L.sysid, LINK_COMPID, link_chan(port), &msg, caps, LINK_FW_VERSION, 0, 0,
@@ -523,11 +520,16 @@ static uint8_t command_result(const mavlink_command_long_t *c, bool *then_versio
         else if (id == (float)MAVLINK_MSG_ID_ATTITUDE) *then_telemetry = TEL_ATTITUDE;
         else if (id == (float)MAVLINK_MSG_ID_DISTANCE_SENSOR) *then_telemetry = TEL_DISTANCE;
         else if (id == (float)MAVLINK_MSG_ID_SYS_STATUS) *then_telemetry = TEL_SYS;
-        else return MAV_RESULT_DENIED; /* a message we do not send */
+        else {
+            int r = gcs_command(c, L.now_us); /* PROTOCOL_VERSION, AVAILABLE_MODES, ... (gcs.c) */
+            return r >= 0 ? (uint8_t)r : MAV_RESULT_DENIED; /* a message we do not send */
+        }
         return MAV_RESULT_ACCEPTED;
     }
-    default:
-        return MAV_RESULT_UNSUPPORTED;
+    default: {
+        int r = gcs_command(c, L.now_us); /* standard modes (gcs.c) */
+        return r >= 0 ? (uint8_t)r : MAV_RESULT_UNSUPPORTED;
+    }
     }
 }
 
@@ -542,6 +544,7 @@ static void handle_command(uint8_t port, const mavlink_message_t *msg)
     L.stats.commands++;
     link_activity(msg, c.target_system == L.sysid);
     send_ack(port, msg, c.command, result);
+    gcs_after_ack(port);
     if (then_version) send_autopilot_version(port);
     if (then_telemetry >= 0) {
         send_telemetry(port, then_telemetry);
@@ -666,7 +669,9 @@ static void handle(uint8_t port, const mavlink_message_t *msg, bool authenticate
     case MAVLINK_MSG_ID_PARAM_REQUEST_READ:
     case MAVLINK_MSG_ID_PARAM_SET: handle_param(port, msg); break;
     case MAVLINK_MSG_ID_BLIMP_SWARM_ROLE: link_activity(msg, role_lists_us(msg)); break;
-    default: (void)hil_handle_message(port, msg, L.now_us); break; /* HIL inputs, else not ours */
+    default: /* HIL inputs, a general ground station's (gcs.c), else not ours */
+        if (!hil_handle_message(port, msg, L.now_us)) (void)gcs_handle_message(port, msg);
+        break;
     }
 }
 
@@ -684,6 +689,8 @@ static void rejected(uint8_t port, const mavlink_message_t *msg, uint8_t signing
         L.stats.signing_refused++;
         refusal_text(port, "SETUP_SIGNING refused: sign with the current key");
     }
+    if (msg->msgid == MAVLINK_MSG_ID_COMMAND_LONG && mavlink_msg_command_long_get_target_system(msg) == L.sysid)
+        refusal_text(port, "command refused: sign it with the blimp's key");
 }
 
 static void receive(uint8_t port)
@@ -767,6 +774,7 @@ static void send_due_telemetry(void)
         if (!L.period_us[k] || (int64_t)(L.now_us - L.due_us[k]) < 0) continue;
         for (uint8_t p = 0; p < HAL_SERIAL_PORTS; p++) {
             if (streams_to(p, k)) send_telemetry(p, k);
+            if (k == TEL_HEARTBEAT && streams_to(p, TEL_SYS)) gcs_heartbeat_extras(p, L.now_us); /* same frame */
         }
         if (k == TEL_STATE) vehicle_reset_loop_time_max();
         L.due_us[k] += L.period_us[k];
@@ -863,5 +871,16 @@ void link_update(uint64_t now_us)
 }
 
 const link_stats_t *link_stats(void) { return &L.stats; }
+uint8_t link_sysid(void) { return L.sysid; }
+
+void link_send(uint8_t port, mavlink_message_t *msg)
+{
+    const mavlink_msg_entry_t *e = mavlink_get_msg_entry(msg->msgid);
+    if (!L.ready || !e || port >= HAL_SERIAL_PORTS) return;
+    prepare_chan(port);
+    mavlink_finalize_message_chan(msg, L.sysid, LINK_COMPID, link_chan(port), e->min_msg_len, e->max_msg_len,
+                                  e->crc_extra);
+    write_frame(port, msg);
+}
 bool link_signing_active(void) { return L.keyed; }
 uint64_t link_signing_timestamp(void) { return L.signing.timestamp; }

@@ -44,6 +44,12 @@ void link_update(uint64_t now_us);
 /* Send a STATUSTEXT now on every port (text truncated to 50 characters). */
 void link_statustext(uint8_t severity, const char *text);
 const link_stats_t *link_stats(void);
+/* For modules that pack their own messages (gcs.c): sign (on a keyed link) and send a message on a
+ * port as this blimp's autopilot, with the link's sequence numbers; the header it was packed with
+ * is replaced. */
+struct __mavlink_message;
+void link_send(uint8_t port, struct __mavlink_message *msg);
+uint8_t link_sysid(void);
 /* True when a signing key is in force (only signed traffic is obeyed). */
 bool link_signing_active(void);
 /* [10 us since 2015-01-01] the signing timestamp the next signed frame will carry. */

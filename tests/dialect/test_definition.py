@@ -31,13 +31,25 @@ def schema_units() -> set[str]:
 
 def test_message_ids_are_in_our_block():
     for m in custom_messages():
+        if m.id in mavlink_dialect.UPSTREAM_COPIES:
+            continue
         assert m.id in mavlink_dialect.ID_BLOCK, f"{m.name} id {m.id} outside our block"
+
+
+def test_upstream_copies_keep_their_upstream_crc_extra():
+    """PROTOCOL_VERSION, AVAILABLE_MODES, CURRENT_MODE: copies of upstream MAVLink, so their frames
+    must be QGroundControl's (same id, same name, same CRC extra)."""
+    got = {m.id: (m.name, m.crc_extra) for m in custom_messages()
+           if m.id in mavlink_dialect.UPSTREAM_COPIES}
+    assert got == mavlink_dialect.UPSTREAM_COPIES
 
 
 def test_every_field_has_a_description_and_units_where_physical():
     units = schema_units() | EXTRA_UNITS
     assert "m/s" in units  # the schema was read
     for m in custom_messages():
+        if m.id in mavlink_dialect.UPSTREAM_COPIES:
+            continue  # upstream's text, copied as it is
         assert m.description.strip(), m.name
         for f in m.fields:
             unit = f.units.strip("[]")  # mavparse keeps units as "[ms]"

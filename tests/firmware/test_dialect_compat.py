@@ -36,8 +36,10 @@ def test_autopilot_version_carries_the_dialect_checksum(fwlib, dialect, keyed):
     # the firmware was built from this checkout, so it reports exactly this blimp.xml's checksum
     v = autopilot_version(fwlib, dialect, lb.KEY if keyed else None)
     reported = bytes(v.flight_custom_version)
-    expected = hashlib.sha256(mavlink_dialect.XML_PATH.read_bytes()).digest()[:8]
+    # ASCII (QGroundControl shows this field as text): the checksum's first 8 hex digits
+    expected = hashlib.sha256(mavlink_dialect.XML_PATH.read_bytes()).hexdigest()[:8].encode()
     assert reported == expected == mavlink_dialect.dialect_checksum()
+    assert reported.decode("ascii").isalnum()
     assert mavlink_dialect.dialect_mismatch(v.flight_custom_version, v.get_srcSystem()) is None
     # the firmware version: 0.1.0 (major << 24 | minor << 16 | patch << 8 | type), never 0
     assert v.flight_sw_version == 0x00010000
@@ -46,7 +48,7 @@ def test_autopilot_version_carries_the_dialect_checksum(fwlib, dialect, keyed):
 def test_checksum_matches_the_stamp_of_the_generated_code():
     # the firmware's header is generated from build/mavlink/xml.sha256: both name the same file
     stamp = (mavlink_dialect.build_dir() / "xml.sha256").read_text().strip()
-    assert bytes.fromhex(stamp[:16]) == mavlink_dialect.dialect_checksum()
+    assert stamp[:8].encode() == mavlink_dialect.dialect_checksum()
 
 
 MISMATCHES = [
@@ -66,5 +68,5 @@ def test_another_dialect_is_refused_with_what_to_flash(case, reported):
     text = mavlink_dialect.dialect_mismatch(list(reported), sysid=3)
     assert text is not None
     assert text.startswith("blimp 3 was built with")
-    assert mavlink_dialect.dialect_checksum().hex() in text
+    assert mavlink_dialect.dialect_checksum().decode() in text
     assert "make firmware" in text and "blimp-flash write" in text

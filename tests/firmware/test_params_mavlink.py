@@ -16,11 +16,6 @@ import pytest
 from tests.firmware import linkbus as lb
 
 GEN_DIR = Path(__file__).resolve().parents[2] / "build" / "firmware" / "gen"
-MAV_TYPES = {
-    "float": "MAV_PARAM_TYPE_REAL32",
-    "int32": "MAV_PARAM_TYPE_INT32",
-    "uint8": "MAV_PARAM_TYPE_UINT8",
-}
 
 
 @pytest.fixture
@@ -59,17 +54,19 @@ def test_list_streams_every_parameter_paced(blimp, mav, dialect, table):
     for m, p in zip(got, table, strict=True):
         assert m.param_id == p["name"]
         assert m.param_count == len(table)
-        assert m.param_type == getattr(dialect, MAV_TYPES[p["type"]])
+        # every value as REAL32, integers too (issue 20): every station decodes it alike
+        assert m.param_type == dialect.MAV_PARAM_TYPE_REAL32
         assert m.param_value == pytest.approx(p["default"], rel=1e-6, abs=1e-9)
 
 
-def test_int_parameter_is_c_cast(blimp, mav, dialect, table):
-    p = next(p for p in table if p["type"] == "int32")
+@pytest.mark.parametrize("ptype", ["int32", "uint8"])
+def test_int_parameter_is_sent_as_real32(blimp, mav, dialect, table, ptype):
+    p = next(p for p in table if p["type"] == ptype)
     blimp.send(mav.param_request_read_encode(1, 1, p["name"].encode(), -1).pack(mav))
     (m,) = values(blimp.recv())
-    # C cast: the float holds the integer's value, not its bit pattern
+    # REAL32: the float is the integer's value (not its bit pattern, not a C cast to decode)
     assert m.param_value == float(p["default"])
-    assert m.param_type == dialect.MAV_PARAM_TYPE_INT32
+    assert m.param_type == dialect.MAV_PARAM_TYPE_REAL32
 
 
 READS = [
