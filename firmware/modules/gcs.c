@@ -128,7 +128,7 @@ static void send_battery(uint8_t port)
     uint16_t cells[10], ext[4] = {0};
     for (int k = 0; k < 10; k++) cells[k] = UINT16_MAX; /* not measured */
     /* the pack's voltage in the first cell field, as MAVLink allows for a battery without cell taps */
-    cells[0] = v->battery_v >= 0.0f && v->battery_v < 65.0f ? (uint16_t)(v->battery_v * 1000.0f) : UINT16_MAX - 1u;
+    cells[0] = v->battery_v >= 0.0f && v->battery_v < 65.0f ? (uint16_t)(v->battery_v * 1000.0f) : UINT16_MAX;
     uint8_t charge = (v->failsafe & BLIMP_FAILSAFE_LOW_BATTERY) ? MAV_BATTERY_CHARGE_STATE_LOW
                                                                 : MAV_BATTERY_CHARGE_STATE_OK;
     mavlink_message_t msg;

@@ -876,7 +876,9 @@ uint8_t link_sysid(void) { return L.sysid; }
 void link_send(uint8_t port, mavlink_message_t *msg)
 {
     const mavlink_msg_entry_t *e = mavlink_get_msg_entry(msg->msgid);
-    if (!L.ready || !e || port >= HAL_SERIAL_PORTS) return;
+    if (!L.ready || !e || port >= HAL_SERIAL_PORTS || msg->len > e->max_msg_len) return;
+    /* beyond len the payload was zeros (trimmed), where packing then wrote its CRC: zeros again */
+    memset(_MAV_PAYLOAD_NON_CONST(msg) + msg->len, 0, (size_t)(e->max_msg_len - msg->len));
     prepare_chan(port);
     mavlink_finalize_message_chan(msg, L.sysid, LINK_COMPID, link_chan(port), e->min_msg_len, e->max_msg_len,
                                   e->crc_extra);

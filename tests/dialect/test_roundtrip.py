@@ -38,6 +38,11 @@ def custom_messages():
     return mavparse.MAVXML(str(staged), wire_protocol_version=mavparse.PROTOCOL_2_0).message
 
 
+def own_messages():
+    """custom_messages() less the copies of upstream messages (mavlink_dialect.UPSTREAM_COPIES)."""
+    return [m for m in custom_messages() if m.id not in mavlink_dialect.UPSTREAM_COPIES]
+
+
 def _print_fmt(ftype: str) -> tuple[str, str]:
     if ftype in ("float", "double"):
         return "%.17g", "(double)"
@@ -134,7 +139,7 @@ def _parse_printed(text: str, ftype: str):
 def roundtrip_exe(mavlink_c_include, tmp_path_factory) -> Path:
     src = mavlink_dialect.build_dir().parent / "tests" / "roundtrip_gen.c"
     src.parent.mkdir(parents=True, exist_ok=True)
-    src.write_text(generate_c(custom_messages()))
+    src.write_text(generate_c(own_messages()))
     return build_c([src], "roundtrip", mavlink_c_include)
 
 
@@ -148,7 +153,7 @@ CASES = [
 
 @pytest.mark.parametrize("case,extreme,zero_ext", CASES, ids=[c[0] for c in CASES])
 def test_custom_messages_roundtrip_through_c(dialect, roundtrip_exe, case, extreme, zero_ext):
-    messages = custom_messages()
+    messages = own_messages()
     assert messages, "blimp.xml defines no messages"
     rng = random.Random(f"roundtrip-{case}")
     mav = dialect.MAVLink(None, srcSystem=7, srcComponent=1)

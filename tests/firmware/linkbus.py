@@ -75,6 +75,7 @@ def bind(lib: ctypes.CDLL) -> ctypes.CDLL:
         "link_signing_active": ([], ctypes.c_bool),
         "link_signing_timestamp": ([], u64),
         "commander_reset": ([], None),
+        "commander_requested_mode": ([], ctypes.c_int),
     }
     for name, (args, res) in sigs.items():
         fn = getattr(lib, name)
