@@ -47,7 +47,7 @@ class Mavproxy:
                "PYTHONUNBUFFERED": "1", "HOME": str(workdir)}
         cmd = [str(VENV / "bin" / "python"), str(VENV / "bin" / "mavproxy.py"),
                f"--master={master}", "--dialect=blimp", f"--state-basedir={workdir}",
-               f"--logfile={logfile}", "--default-modules=param,cmdlong,arm"]
+               f"--logfile={logfile}", "--default-modules=param,cmdlong,arm,mode"]
         self.proc = subprocess.Popen(cmd, cwd=workdir, stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
         self.text = ""

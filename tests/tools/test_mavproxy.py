@@ -61,6 +61,8 @@ def test_mavproxy_flies_a_sitl_blimp(mavproxy_venv, dialect, tmp_path):
         raise
     assert old is not None, "the SITL blimp did not answer"
     log = tmp_path / "mavproxy.tlog"
+    # our mode names for pymavlink (MAVProxy's HOME is tmp_path): custom_mode -> HOLD, OPERATOR, ...
+    pymavlink_shim.write_mode_map(tmp_path)
     mp = mavproxy.Mavproxy(f"udpout:127.0.0.1:{port}", shim, tmp_path, log)
     try:
         mp.expect(r"Detected vehicle 1:1")
@@ -87,6 +89,14 @@ def test_mavproxy_flies_a_sitl_blimp(mavproxy_venv, dialect, tmp_path):
         mp.send("arm throttle")
         mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
         mp.expect(r"ARMED")
+        # modes by our names: HOLD by MAV_CMD_DO_SET_MODE, the stream modes refused
+        mp.send("mode")
+        listed = mp.expect(r"Available modes:\s+(.*)")[1]
+        assert set(listed.replace(",", " ").split()) == {"HOLD", "OPERATOR", "FOLLOWER"}
+        mp.send("mode HOLD")
+        mp.expect(r"DO_SET_MODE: ACCEPTED")
+        mp.send("mode OPERATOR")
+        mp.expect(r"DO_SET_MODE: DENIED")
     finally:
         out = mp.close()
     try:
@@ -94,6 +104,9 @@ def test_mavproxy_flies_a_sitl_blimp(mavproxy_venv, dialect, tmp_path):
     finally:
         sitl.stop()
     assert value == new, out[-2000:]
+    # the mode MAVProxy announces is ours (issue 20: it said "LAND" for HOLD)
+    announced = re.findall(r"Mode ([A-Z]\w*)", out)
+    assert "HOLD" in announced and "LAND" not in announced, out[-2000:]
     assert state is not None and state.armed == 1
     # MAVProxy's own tlog, read by blimp-log
     res = run_cli("summary", "--json", log)

@@ -10,6 +10,7 @@ finder that answers exactly that module name with build/mavlink/python/blimp.py.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -62,14 +63,38 @@ def write(folder: str | Path = DEFAULT_DIR) -> Path:
     return folder
 
 
+def mode_map() -> dict[str, dict[str, str]]:
+    """pymavlink's custom mode map for our blimps: {MAV_TYPE_AIRSHIP: {custom_mode: name}}, from
+    the dialect's BLIMP_SETPOINT_MODE (the firmware's HEARTBEAT.custom_mode). Without it pymavlink
+    names an airship's modes after ArduPilot Blimp's (0 LAND, 1 MANUAL, 2 VELOCITY, ...)."""
+    d = mavlink_dialect.load()
+    prefix = "BLIMP_SETPOINT_MODE_"
+    names = {str(v): e.name[len(prefix):] for v, e in d.enums["BLIMP_SETPOINT_MODE"].items()
+             if e.name.startswith(prefix) and not e.name.endswith("_ENUM_END")}
+    return {str(d.MAV_TYPE_AIRSHIP): names}
+
+
+def write_mode_map(home: str | Path = Path.home()) -> Path:
+    """Write <home>/.pymavlink/custom_mode_map.json (pymavlink reads it at import: mavutil's
+    AP_MAV_TYPE_MODE_MAP), so that MAVProxy prints HOLD, OPERATOR, FOLLOWER; returns the file."""
+    target = Path(home) / ".pymavlink" / "custom_mode_map.json"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(mode_map(), indent=1, sort_keys=True) + "\n")
+    return target
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m tools.blimp_log.pymavlink_shim",
         description="Write the folder to put on PYTHONPATH so that pymavlink tools accept "
                     "--dialect blimp; prints its path.")
     p.add_argument("folder", nargs="?", default=str(DEFAULT_DIR))
+    p.add_argument("--mode-map", action="store_true",
+                   help="also write ~/.pymavlink/custom_mode_map.json (our mode names for MAVProxy)")
     args = p.parse_args(argv)
     print(write(args.folder))
+    if args.mode_map:
+        print(write_mode_map())
     return 0
 
 
