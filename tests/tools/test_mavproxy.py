@@ -92,7 +92,9 @@ def test_mavproxy_flies_a_sitl_blimp(mavproxy_venv, dialect, tmp_path):
         # modes by our names: HOLD by MAV_CMD_DO_SET_MODE, the stream modes refused
         mp.send("mode")
         listed = mp.expect(r"Available modes:\s+(.*)")[1]
-        assert set(listed.replace(",", " ").split()) == {"HOLD", "OPERATOR", "FOLLOWER"}
+        # (MAVProxy's prompt may land on the same line)
+        names = set(listed.replace(",", " ").split())
+        assert {"HOLD", "OPERATOR", "FOLLOWER"} <= names and not names & {"LAND", "MANUAL"}, listed
         mp.send("mode HOLD")
         mp.expect(r"DO_SET_MODE: ACCEPTED")
         mp.send("mode OPERATOR")
