@@ -91,7 +91,7 @@ def test_mavproxy_flies_a_sitl_blimp(mavproxy_venv, dialect, tmp_path):
         mp.expect(r"ARMED")
         # modes by our names: HOLD by MAV_CMD_DO_SET_MODE, the stream modes refused
         mp.send("mode")
-        listed = mp.expect(r"Available modes:\s+(.*)")[1]
+        listed = mp.expect(r"Available modes: +([^\n]*)\n")[1]   # the whole line
         # (MAVProxy's prompt may land on the same line)
         names = set(listed.replace(",", " ").split())
         assert {"HOLD", "OPERATOR", "FOLLOWER"} <= names and not names & {"LAND", "MANUAL"}, listed
