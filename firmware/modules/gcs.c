@@ -178,9 +178,31 @@ bool gcs_handle_message(uint8_t port, const mavlink_message_t *msg)
     return true;
 }
 
+/* CURRENT_MODE with every second heartbeat (the standard modes protocol's nominal 0.5 Hz), and
+ * with the first heartbeat after the mode in force or the mode asked for changed: each heartbeat
+ * names the mode in force anyway, and a 1 Hz CURRENT_MODE would take the shared-radio profile of
+ * three blimps past its 70 % of a 57600-baud radio (bench/bench_link_budget.py). */
+typedef struct {
+    bool sent;
+    uint8_t beats; /* heartbeats since the last CURRENT_MODE */
+    uint8_t in_force, asked;
+} mode_sent_t;
+static mode_sent_t current_mode_sent[HAL_SERIAL_PORTS];
+
+static void heartbeat_current_mode(uint8_t port)
+{
+    if (port >= HAL_SERIAL_PORTS) return;
+    uint8_t in_force = (uint8_t)vehicle_status()->mode, asked = (uint8_t)commander_requested_mode();
+    mode_sent_t *c = &current_mode_sent[port];
+    bool changed = !c->sent || c->in_force != in_force || c->asked != asked;
+    if (!changed && ++c->beats < 2u) return;
+    send_current_mode(port);
+    *c = (mode_sent_t){true, 0u, in_force, asked};
+}
+
 void gcs_heartbeat_extras(uint8_t port, uint64_t now_us)
 {
     send_battery(port);
     send_altitude(port, now_us);
-    send_current_mode(port);
+    heartbeat_current_mode(port);
 }

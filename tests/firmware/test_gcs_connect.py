@@ -72,13 +72,15 @@ def test_qgc_connect_sequence(blimp, gs, dialect, table):  # noqa: F811
         msgs = ask(blimp, gs, lambda m, t=mtype: m.mission_request_list_encode(1, 1, t).pack(m))
         (c,) = lb.of_type(msgs, "MISSION_COUNT")
         assert (c.count, c.mission_type, c.target_system) == (0, mtype, lb.GCS_SYSID)
-    # 6. streams with every heartbeat: battery, altitude, current mode
-    blimp.step(3.0)
+    # 6. streams with every heartbeat: battery and altitude; the current mode with every
+    # second one (the mode did not change here)
+    blimp.step(4.0)
     msgs = blimp.recv()
     beats = len(lb.of_type(msgs, "HEARTBEAT"))
-    assert beats >= 2
-    for name in ("BATTERY_STATUS", "ALTITUDE", "CURRENT_MODE"):
+    assert beats >= 4
+    for name in ("BATTERY_STATUS", "ALTITUDE"):
         assert len(lb.of_type(msgs, name)) == beats, name
+    assert len(lb.of_type(msgs, "CURRENT_MODE")) in (beats // 2, (beats + 1) // 2)
     bat = lb.of_type(msgs, "BATTERY_STATUS")[-1]
     sys_status = lb.of_type(msgs, "SYS_STATUS")[-1]
     assert bat.voltages[0] == sys_status.voltage_battery
@@ -171,3 +173,24 @@ def test_current_mode_reports_the_stream_mode_and_the_failsafe_hold(blimp, gs, d
     assert (cm.custom_mode, cm.intended_custom_mode) == (d.BLIMP_SETPOINT_MODE_HOLD,
                                                          d.BLIMP_SETPOINT_MODE_FOLLOWER)
     assert cm.standard_mode == d.MAV_STANDARD_MODE_ALTITUDE_HOLD
+
+
+def test_a_mode_change_is_reported_with_the_next_heartbeat(blimp, gs, dialect):
+    # CURRENT_MODE streams with every second heartbeat, and with the first one after a change:
+    # two changes one heartbeat apart are both reported, whatever the stream's phase
+    d = dialect
+    arm(blimp, gs, d)
+    blimp.step(2.5)
+    blimp.recv()
+    for mode in (d.BLIMP_SETPOINT_MODE_FOLLOWER, d.BLIMP_SETPOINT_MODE_OPERATOR):
+        seen: list = []
+        for _ in range(40):  # setpoints of this mode at 20 Hz until a heartbeat has gone out
+            blimp.send(signed(blimp, gs, lambda m, mode=mode: lb.setpoint(d, m, mode=mode)))
+            blimp.step(0.05)
+            seen += blimp.recv()
+            if lb.of_type(seen, "HEARTBEAT"):
+                break
+        beat = next(k for k, m in enumerate(seen) if m.get_type() == "HEARTBEAT")
+        assert seen[beat].custom_mode == mode
+        with_it = [m for m in seen[beat:] if m.get_type() == "CURRENT_MODE"]
+        assert [m.custom_mode for m in with_it] == [mode]
