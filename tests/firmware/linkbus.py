@@ -76,6 +76,7 @@ def bind(lib: ctypes.CDLL) -> ctypes.CDLL:
         "link_signing_timestamp": ([], u64),
         "link_rx_idle": ([u8], ctypes.c_bool),
         "commander_reset": ([], None),
+        "commander_requested_mode": ([], ctypes.c_int),
     }
     for name, (args, res) in sigs.items():
         fn = getattr(lib, name)
