@@ -178,19 +178,7 @@ class BandDetector:
             x, y, w, h, area = blobs[best]
             if area < MIN_BAND_AREA_PX or h < MIN_BAND_HEIGHT_PX:
                 continue
-            # pieces of the same hue near the largest one belong to the same band (a ring seen
-            # along the body axis breaks into arcs; an occluder in front splits a strip)
-            margin = 0.5 * max(w, h) + 3
-            x1, y1, x2, y2 = x, y, x + w, y + h
-            for k, (bx, by, bw, bh, barea) in enumerate(blobs):
-                if k == best or barea < MIN_PIECE_AREA_PX:
-                    continue
-                if (bx < x2 + margin and bx + bw > x1 - margin
-                        and by < y2 + margin and by + bh > y1 - margin):
-                    x1, y1 = min(x1, bx), min(y1, by)
-                    x2, y2 = max(x2, bx + bw), max(y2, by + bh)
-                    area += barea
-            x, y, w, h = x1, y1, x2 - x1, y2 - y1
+            x, y, w, h, area = merge_pieces(blobs, best)
             clipped = (y <= BORDER_MARGIN_PX or y + h >= height - BORDER_MARGIN_PX
                        or x <= BORDER_MARGIN_PX or x + w >= width - BORDER_MARGIN_PX)
             box = mask[y - oy:y - oy + h, x - ox:x - ox + w]
@@ -214,6 +202,24 @@ class BandDetector:
                                    "silhouette" if tinted else "band", (x, y, w, h),
                                    target.envelope_length_m if tinted else 0.0))
         return found
+
+
+def merge_pieces(blobs: list[tuple[int, int, int, int, int]], best: int):
+    """(x, y, w, h, area) of the band whose largest blob is blobs[best] (x, y, w, h, area each):
+    pieces of the same hue near it belong to the same band (a ring seen along the body axis
+    breaks into arcs; an occluder in front splits a strip)."""
+    x, y, w, h, area = blobs[best]
+    margin = 0.5 * max(w, h) + 3
+    x1, y1, x2, y2 = x, y, x + w, y + h
+    for k, (bx, by, bw, bh, barea) in enumerate(blobs):
+        if k == best or barea < MIN_PIECE_AREA_PX:
+            continue
+        if (bx < x2 + margin and bx + bw > x1 - margin
+                and by < y2 + margin and by + bh > y1 - margin):
+            x1, y1 = min(x1, bx), min(y1, by)
+            x2, y2 = max(x2, bx + bw), max(y2, by + bh)
+            area += barea
+    return x1, y1, x2 - x1, y2 - y1, area
 
 
 MIN_LUMA_STEP = 12.0

@@ -195,6 +195,10 @@ def test_qemu_swarm_each_blimp_on_its_own_udp_port_with_its_own_sysid(image):
                           daemon=True)
     th.start()
     mavs = [d.MAVLink(None, srcSystem=255, srcComponent=190) for _ in range(2)]
+    for mav in mavs:
+        # the bridge forwards the board's byte stream from the first datagram the ground
+        # station sends, so the first datagram may begin inside a frame: skip such bytes
+        mav.robust_parsing = True
     socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
     states: dict[int, object] = {}
     deadline = time.monotonic() + 9.0

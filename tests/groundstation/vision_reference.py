@@ -7,55 +7,24 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from groundstation.config import Identity
+from groundstation import vision
 from groundstation.vision import (
     BORDER_MARGIN_PX,
     MIN_BAND_AREA_PX,
     MIN_BAND_FILL,
     MIN_BAND_HEIGHT_PX,
-    MIN_PIECE_AREA_PX,
     Detection,
-    Target,
+    _half_crossing,
+    _hue_mask,
+    merge_pieces,
 )
 
 MIN_LUMA_STEP = 12.0
 
 
-def _hues(hue_range: tuple[int, int]) -> np.ndarray:
-    """The hues (0..179) of an inclusive range that wraps through 0 when lo > hi."""
-    lo, hi = hue_range
-    return np.arange(lo, hi + 1) if lo <= hi else np.r_[np.arange(lo, 180), np.arange(0, hi + 1)]
-
-
-def _hue_mask(hsv: np.ndarray, identity: Identity) -> np.ndarray:
-    lo, hi = identity.hue_range
-    s, v = identity.sat_min, identity.val_min
-    if lo <= hi:
-        return cv2.inRange(hsv, (lo, s, v), (hi, 255, 255))
-    return cv2.bitwise_or(cv2.inRange(hsv, (lo, s, v), (179, 255, 255)),
-                          cv2.inRange(hsv, (0, s, v), (hi, 255, 255)))
-
-
-class BandDetector:
-    """Colour band detector: the largest blob of a blimp's hue and the pieces near it."""
-
-    def __init__(self, targets: list[Target]):
-        self.targets = [t for t in targets if t.identity.hue_range is not None]
-        # One pass for all targets when their hue ranges are disjoint and share the saturation
-        # and value floors (the simulator's table): a hue -> target lookup table, then a
-        # histogram says which targets are in the frame at all; only those get a mask.
-        self._lut: np.ndarray | None = None
-        floors = {(t.identity.sat_min, t.identity.val_min) for t in self.targets}
-        if self.targets and len(self.targets) < 255 and len(floors) == 1:
-            lut = np.zeros(256, np.uint8)
-            disjoint = True
-            for k, t in enumerate(self.targets, start=1):
-                hues = _hues(t.identity.hue_range)
-                disjoint &= not lut[hues].any()
-                lut[hues] = k
-            if disjoint:
-                self._lut = lut
-                self._floor = floors.pop()
+class BandDetector(vision.BandDetector):
+    """The old detection over the whole frame; the targets' table (__init__) is the station's,
+    which did not change."""
 
     def _masks(self, hsv: np.ndarray):
         """(target, mask) for each target whose hue is in the frame."""
@@ -96,19 +65,7 @@ class BandDetector:
             x, y, w, h, area = (int(v) for v in blobs[best])
             if area < MIN_BAND_AREA_PX or h < MIN_BAND_HEIGHT_PX:
                 continue
-            # pieces of the same hue near the largest one belong to the same band (a ring seen
-            # along the body axis breaks into arcs; an occluder in front splits a strip)
-            margin = 0.5 * max(w, h) + 3
-            x1, y1, x2, y2 = x, y, x + w, y + h
-            for k, (bx, by, bw, bh, barea) in enumerate(blobs):
-                if k == best or barea < MIN_PIECE_AREA_PX:
-                    continue
-                if (bx < x2 + margin and bx + bw > x1 - margin
-                        and by < y2 + margin and by + bh > y1 - margin):
-                    x1, y1 = min(x1, bx), min(y1, by)
-                    x2, y2 = max(x2, bx + bw), max(y2, by + bh)
-                    area += int(barea)
-            x, y, w, h = int(x1), int(y1), int(x2 - x1), int(y2 - y1)
+            x, y, w, h, area = merge_pieces(blobs.tolist(), best)  # (unchanged since)
             clipped = (y <= BORDER_MARGIN_PX or y + h >= height - BORDER_MARGIN_PX
                        or x <= BORDER_MARGIN_PX or x + w >= width - BORDER_MARGIN_PX)
             # a band seen near the body axis shows as a thin crescent at the rim: neither its
@@ -182,17 +139,3 @@ def _edge(profile: np.ndarray, boundary: int, inward: int) -> float | None:
             # row r spans [r, r + 1): covered from its inner side by `cover`
             return float(r + (1.0 - cover)) if inward > 0 else float(r + cover)
     return None
-
-
-def _half_crossing(profile: np.ndarray, boundary: int, inward: int) -> float:
-    """Where the saturation profile crosses half its level near `boundary` (row centres at
-    k + 0.5); `boundary` itself when it never does."""
-    level = 0.5 * float(profile.max())
-    k = boundary if inward > 0 else boundary - 1  # the mask's outermost row
-    while 0 < k < len(profile) - 1 and profile[k - inward] >= level:
-        k -= inward
-    outer = k - inward
-    if not 0 <= outer < len(profile) or profile[k] <= profile[outer]:
-        return float(boundary)
-    t = (level - profile[outer]) / (profile[k] - profile[outer])
-    return float(outer + 0.5 + inward * float(np.clip(t, 0.0, 1.0)))
