@@ -66,7 +66,10 @@ int gcs_command(const mavlink_command_long_t *c, uint64_t now_us)
         if (c->param1 == (float)MAV_STANDARD_MODE_ALTITUDE_HOLD) return set_mode(VEHICLE_MODE_HOLD, now_us);
         return MAV_RESULT_FAILED;
     case MAV_CMD_DO_SET_MODE: /* param1 base mode, param2 custom_mode (MAVProxy's "mode HOLD") */
-        if (!((uint32_t)c->param1 & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)) return MAV_RESULT_DENIED;
+        /* the base mode is a byte of flags: anything else (negative, NaN, inf) is refused before
+         * the cast, which would be undefined for it (found by the link fuzzers) */
+        if (!is_whole(c->param1, 0.0f, 255.0f) || !((uint32_t)c->param1 & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED))
+            return MAV_RESULT_DENIED;
         if (!is_whole(c->param2, 0.0f, (float)(GCS_MODE_COUNT - 1u))) return MAV_RESULT_FAILED;
         return set_mode((vehicle_mode_t)(int)c->param2, now_us);
     case MAV_CMD_REQUEST_MESSAGE: {

@@ -144,6 +144,11 @@ REFUSED = [
     ("follower_by_set_mode", "MAV_CMD_DO_SET_MODE", 1.0, 2.0, "MAV_RESULT_DENIED"),
     ("unknown_custom_mode", "MAV_CMD_DO_SET_MODE", 1.0, 7.0, "MAV_RESULT_FAILED"),
     ("no_custom_flag", "MAV_CMD_DO_SET_MODE", 0.0, 0.0, "MAV_RESULT_DENIED"),
+    # a base mode that is no byte of flags (the fuzzers' finds: a cast of it was undefined)
+    ("negative_base_mode", "MAV_CMD_DO_SET_MODE", -7.78, 0.0, "MAV_RESULT_DENIED"),
+    ("infinite_base_mode", "MAV_CMD_DO_SET_MODE", float("-inf"), 0.0, "MAV_RESULT_DENIED"),
+    ("nan_base_mode", "MAV_CMD_DO_SET_MODE", float("nan"), 0.0, "MAV_RESULT_DENIED"),
+    ("fractional_base_mode", "MAV_CMD_DO_SET_MODE", 1.5, 0.0, "MAV_RESULT_DENIED"),
     ("standard_position_hold", "MAV_CMD_DO_SET_STANDARD_MODE", 1.0, 0.0, "MAV_RESULT_FAILED"),
 ]
 
