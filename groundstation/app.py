@@ -142,6 +142,7 @@ class Pipeline:
         self.layout_errors = 0
         self.layout_error: str | None = None
         self._layout_now: LayoutEstimate | None = None   # this control step's
+        self._layout_step_s: float | None = None          # ... made at this time
         # slots: per target, its followers -> slot index (formation.assign_slots)
         self.slots: dict[int, dict[int, int]] = {}
         self.look_round = formation.LookRound()     # the start-up look-round (formation.py)
@@ -253,6 +254,7 @@ class Pipeline:
                               tel.yaw_rate_rad_s if tel else None)
         self.last_command = out.command
         self._layout_now = None if self.cfg.formation.shape == "paper" else self.layout_at(t_s)
+        self._layout_step_s = None if self.cfg.formation.shape == "paper" else t_s
         setpoints = {}
         for sysid in self.cfg.order:
             try:
@@ -263,6 +265,7 @@ class Pipeline:
                 # the CONTROLLER_ERROR alert standing until a step succeeds
                 self.controller_errors += 1
                 self.status[sysid].controller_error = f"{type(exc).__name__}: {exc}"
+                self.status[sysid].slot_mode = ""      # HOLD: no formation mode
                 if self.strict:
                     raise
                 sp = hold_setpoint(sysid)
@@ -276,6 +279,14 @@ class Pipeline:
     def layout_at(self, t_s: float) -> LayoutEstimate | None:
         """The swarm layout predicted to t_s, in the current leader's frame."""
         return self._layout_call(self.layout.estimate, t_s, self.swarm.leader)
+
+    def layout_now(self, t_s: float) -> LayoutEstimate | None:
+        """The layout estimate of the control step at t_s: the one the formation used (None where
+        it failed), not made again; where the step made none (shape "paper", or t_s is not the
+        last step's time), layout_at(t_s)."""
+        if self._layout_step_s == t_s:
+            return self._layout_now
+        return self.layout_at(t_s)
 
     def _layout_call(self, fn, *args):
         """The layout is an estimate only: an exception in it never stops the flight (it is
@@ -296,6 +307,7 @@ class Pipeline:
         st = self.status[sysid]
         if self.swarm.role(sysid) is Role.LEADER:
             st.slot = formation.leader_state(st.slot, t_s)
+            st.slot_mode = ""
             tel = self.fresh_telemetry(sysid, t_s)
             self.look_round, command = formation.look_round_step(
                 self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
@@ -545,42 +557,76 @@ class LoopStats:
 
 MAV_COMP_ID_LOG = 155        # common.xml "Logging component": the estimate records' component
 RECORD_NAME_LEN = 10         # NAMED_VALUE_FLOAT / _INT name: char[10]
+# fm_<k>: a follower's formation mode (formation.SlotCommand.mode) as a number
+FORMATION_MODE_CODE = {"fallback": 0, "slot": 1, "separating": 2}
+LAYOUT_NOT_PLACED, LAYOUT_PLACED, LAYOUT_OBSERVABLE = 0, 1, 2   # lo_<k>
 
 
 class EstimateRecorder:
     """What the pipeline estimated at one control step, as log-only MAVLink records (written to
     the session log, never sent to a blimp), system gcs_sysid, component MAV_COMP_ID_LOG,
-    time_boot_ms = session time: NAMED_VALUE_INT "leader" (the leader's sysid, 0 for none), and
-    for every blimp that follows or searches for another: NAMED_VALUE_INT "v_<obs>_<tgt>" (1:
-    its camera track of tgt is valid, 0: not) and, while it has a track at all, NAMED_VALUE_FLOAT
-    "d_<obs>_<tgt>" [m] and "psi_<obs>_<tgt>" [rad] (eqs 1-3). A name over 10 characters (sysids
-    above 99) is not written."""
+    time_boot_ms = session time (docs/mavlink-tools.md "Flight logs"):
+    - NAMED_VALUE_INT "leader" (the leader's sysid, 0 for none);
+    - for every blimp that follows or searches for another: NAMED_VALUE_INT "v_<obs>_<tgt>" (1:
+      its camera track of tgt is valid, 0: not) and, while it has a track at all,
+      NAMED_VALUE_FLOAT "d_<obs>_<tgt>" [m] and "psi_<obs>_<tgt>" [rad] (eqs 1-3);
+    - the step's swarm layout (layout.py, Pipeline.layout_now: the estimate the formation used,
+      not made again), for every blimp in it, the leader included: NAMED_VALUE_FLOAT "lx_<k>",
+      "ly_<k>" [m] (ahead of the leader's nose, to its right) and "lh_<k>" [rad] (heading
+      relative to the leader's), NAMED_VALUE_INT "lo_<k>" (0 not placed, 1 placed, 2
+      observable); none at a step where the layout failed;
+    - for every follower flying to its formation slot (BlimpStatus.slot_mode set: following
+      with a valid track): NAMED_VALUE_INT "fm_<k>" (0 fallback, 1 slot, 2 separating).
+    A name over 10 characters is not written: v_/d_/psi_ for sysids above 99 (psi_100_1);
+    the layout's and the mode's names fit every sysid (lx_255)."""
 
     def __init__(self, dialect: Any, gcs_sysid: int):
         self.dialect = dialect
         self.mav = dialect.MAVLink(None, srcSystem=gcs_sysid, srcComponent=MAV_COMP_ID_LOG)
+        self._names: dict[int, tuple[bytes, ...] | None] = {}   # sysid -> lx, ly, lh, lo, fm
 
     def _pack(self, msg: Any) -> bytes:
         buf = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
+    def _layout_names(self, sysid: int) -> tuple[bytes, ...] | None:
+        names = self._names.get(sysid, ())
+        if names == ():
+            names = tuple(f"{p}_{sysid}".encode() for p in ("lx", "ly", "lh", "lo", "fm"))
+            names = self._names[sysid] = (names if max(map(len, names)) <= RECORD_NAME_LEN
+                                          else None)
+        return names
+
     def packets(self, pipeline: Pipeline, t_s: float, time_ms: int) -> list[bytes]:
         d, swarm, ms = self.dialect, pipeline.swarm, time_ms & 0xFFFFFFFF
-        out = [self._pack(d.MAVLink_named_value_int_message(ms, b"leader", swarm.leader))]
+        f32, i32 = d.MAVLink_named_value_float_message, d.MAVLink_named_value_int_message
+        out = [self._pack(i32(ms, b"leader", swarm.leader))]
         for obs in pipeline.cfg.order:
             tgt = swarm.follows(obs)
             if tgt == 0 or len(f"psi_{obs}_{tgt}") > RECORD_NAME_LEN:
                 continue
             est = pipeline.estimate(obs, tgt, t_s)
             valid = est is not None and est.valid
-            out.append(self._pack(d.MAVLink_named_value_int_message(
-                ms, f"v_{obs}_{tgt}".encode(), int(valid))))
+            out.append(self._pack(i32(ms, f"v_{obs}_{tgt}".encode(), int(valid))))
             if est is not None:
-                out.append(self._pack(d.MAVLink_named_value_float_message(
-                    ms, f"d_{obs}_{tgt}".encode(), est.distance_m)))
-                out.append(self._pack(d.MAVLink_named_value_float_message(
-                    ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)))
+                out.append(self._pack(f32(ms, f"d_{obs}_{tgt}".encode(), est.distance_m)))
+                out.append(self._pack(f32(ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)))
+        layout = pipeline.layout_now(t_s)
+        for s, b in (layout.blimps.items() if layout is not None else ()):
+            names = self._layout_names(s)
+            if names is None:
+                continue
+            place = (LAYOUT_OBSERVABLE if b.observable else
+                     LAYOUT_PLACED if b.placed else LAYOUT_NOT_PLACED)
+            out += [self._pack(f32(ms, names[0], b.x_m)), self._pack(f32(ms, names[1], b.y_m)),
+                    self._pack(f32(ms, names[2], b.heading_rad)),
+                    self._pack(i32(ms, names[3], place))]
+        for s in pipeline.cfg.order:
+            mode = pipeline.status[s].slot_mode
+            names = self._layout_names(s)
+            if mode and names is not None:
+                out.append(self._pack(i32(ms, names[4], FORMATION_MODE_CODE[mode])))
         return out
 
 
@@ -718,7 +764,7 @@ class GroundStation:
             self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
             if self.log:
                 self.log.flush()
-        if self.estimates is not None:     # every control step: eqs 1-3 estimates, leader
+        if self.estimates is not None:     # every control step: leader, eqs 1-3, layout, modes
             for packet in self.estimates.packets(self.pipeline, now, _ms(now)):
                 self._log_packet(packet)
         self.stats.control_steps += 1
