@@ -87,6 +87,31 @@ def test_recording_does_not_change_the_trial(tmp_path):
     assert recorded.swarm_log == plain.swarm_log
 
 
+def test_tlog_fallback_time_is_what_the_records_say(trial, dialect):
+    # the followers' time in fallback, counted here from the fm_ records on their own: the
+    # control steps are 50 ms apart (20 Hz, time_boot_ms in ms), so each record stands for
+    # 0.05 s within one step's rounding
+    from tools.blimp_log.reader import TlogReader
+
+    out, name, _ = trial
+    m = json.loads(run_cli("metrics", "--json", out / f"{name}.tlog").out)
+    count: dict[str, list[int]] = {}
+    for rec in TlogReader(out / f"{name}.tlog", dialect):
+        msg = rec.msg
+        if msg.get_type() == "NAMED_VALUE_INT" and msg.name.startswith("fm_"):
+            c = count.setdefault(msg.name[3:], [0, 0])
+            c[0] += 1
+            c[1] += msg.value == 0
+    assert set(m["fallback"]) >= set(count) and len(count) >= 2
+    for s, (steps, fallback) in count.items():
+        f = m["fallback"][s]
+        assert f["formation_s"] == pytest.approx(0.05 * steps, abs=0.002 * steps)
+        assert f["fallback_s"] == pytest.approx(0.05 * fallback, abs=0.002 * steps)
+        assert f["fallback_share"] == pytest.approx(fallback / steps, abs=0.05)
+        # each follower starts in fallback (nothing placed yet), and the layout places it
+        assert 0.0 < f["fallback_s"] < f["formation_s"]
+
+
 def test_the_trial_is_a_real_flight(trial):
     # guards against agreeing on an empty trial: the formation formed and the leader flew on
     _, _, runner = trial
@@ -153,11 +178,19 @@ def test_plot_draws_the_trial_from_its_own_truth(trial, dialect, tmp_path):
 
 # ---- a small log by hand ------------------------------------------------------------------------
 
-def write_small_log(folder: Path, dialect, camera_x_m: float = 0.0, truth: bool = True) -> Path:
+# the small log's formation modes (fm_<k>: 0 fallback, 1 slot, 2 separating) by second, written
+# only while the follower's track is valid (blimp 2 is blind at t=3,4, blimp 3 at t=6)
+SMALL_MODES = {2: [0, 0, 0, None, None, 1, 1, 2, 1, 1],
+               3: [0, 0, 0, 0, 0, 2, None, 0, 1, 1]}
+
+
+def write_small_log(folder: Path, dialect, camera_x_m: float = 0.0, truth: bool = True,
+                    modes: bool = False) -> Path:
     """tests/experiment/data/small_trial.csv as a recorded trial: its samples as estimate records
     (NAMED_VALUE_INT leader and v_<obs>_<tgt>, NAMED_VALUE_FLOAT d_/psi_) of system 255,
     component 155 in small.tlog; its positions, every blimp facing north (yaw 0), as small.truth.csv
-    (camera camera_x_m ahead of the centre); its course in small.json."""
+    (camera camera_x_m ahead of the centre); its course in small.json. modes: with the leader's
+    layout record (lo_1) and the followers' SMALL_MODES (fm_<k>)."""
     with open(SMALL, newline="") as f:
         rows = list(csv.DictReader(f))
     mav = dialect.MAVLink(None, srcSystem=255, srcComponent=155)
@@ -177,6 +210,12 @@ def write_small_log(folder: Path, dialect, camera_x_m: float = 0.0, truth: bool 
                                                            int(r[f"valid{s}"])))
                     msgs.append(mav.named_value_float_encode(ms, f"d_{s}_{tgt}".encode(),
                                                              float(r[f"est_d{s}_m"])))
+                if modes and s == 1:
+                    msgs.append(mav.named_value_int_encode(ms, b"lo_1", 2))
+                mode = SMALL_MODES[s][round(t_us / 1e6)] if modes and s in SMALL_MODES else None
+                if mode is not None:
+                    assert int(r[f"valid{s}"]) == 1
+                    msgs.append(mav.named_value_int_encode(ms, f"fm_{s}".encode(), mode))
             for m in msgs:
                 f.write(struct.pack(">Q", EPOCH_US + t_us) + m.pack(mav))
     if truth:
@@ -206,6 +245,27 @@ def test_small_log_matches_the_hand_computation(tmp_path, dialect):
     assert m["blind_s"] == pytest.approx(3.0) and m["longest_gap_s"] == pytest.approx(2.0)
     assert m["waypoint_s"] == [5.0, 7.0, 9.0] and m["switches"] == 0
     assert m["completed"] is True
+
+
+def test_small_log_fallback_time_is_the_hand_computation(tmp_path, dialect):
+    tlog = write_small_log(tmp_path, dialect, modes=True)
+    res = run_cli("metrics", "--json", tlog)
+    assert res.rc == 0, res.err
+    fb = json.loads(res.out)["fallback"]
+    # 1 s steps (the last: the median step, 1 s); blimp 2 in formation 8 s (blind 2), fallback
+    # at t=0-2; blimp 3 in formation 9 s (blind 1), fallback at t=0-4 and t=7 (separating is
+    # not fallback)
+    assert fb == {"2": {"formation_s": 8.0, "fallback_s": 3.0, "fallback_share": 3 / 8},
+                  "3": {"formation_s": 9.0, "fallback_s": 6.0, "fallback_share": 6 / 9}}
+    text = run_cli("metrics", tlog).out
+    assert "fallback   blimp 2: 3.00 s, 37.5 % of its 8.00 s in formation" in text
+    assert "fallback   blimp 3: 6.00 s, 66.7 % of its 9.00 s in formation" in text
+
+
+def test_a_log_without_layout_records_has_no_fallback_time(tmp_path, dialect):
+    # recorded before the records: not "0 s in fallback", no number at all
+    m = json.loads(run_cli("metrics", "--json", write_small_log(tmp_path, dialect)).out)
+    assert "fallback" not in m
 
 
 def test_small_log_camera_mount_is_read_from_the_truth(tmp_path, dialect):

@@ -6,7 +6,9 @@ RMSE, ...) recomputed from a recorded trial with the experiment's own scoring (s
   come from the ground station's estimate records (groundstation/app.py EstimateRecorder,
   component MAV_COMP_ID_LOG), positions and headings from the truth at the same control steps;
 - the per-trial samples CSV (<name>.csv) that the experiment writes anyway.
-Either way the course (waypoints_ne) comes from <name>.json beside it.
+Either way the course (waypoints_ne) comes from <name>.json beside it. A tlog that holds the
+formation-mode records (fm_<k>) adds, per follower, its time in fallback (distance/bearing
+following without an observable layout) and that time's share of its time in formation.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import importlib
 import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +27,9 @@ from tools.blimp_log.reader import NOT_A_TLOG, ReadReport, TlogReader
 
 MAV_COMP_ID_LOG = 155          # the estimate records' component (groundstation/app.py)
 _VALID = re.compile(r"^v_(\d+)_(\d+)$")
+_MODE = re.compile(r"^fm_(\d+)$")
+_LAYOUT = re.compile(r"^lo_(\d+)$")
+FALLBACK = 0                   # fm_<k>: 0 fallback, 1 slot, 2 separating (app.py)
 
 
 class MetricsUnavailable(RuntimeError):
@@ -61,16 +66,22 @@ def beside(path: Path, suffix: str) -> Path:
 @dataclass
 class Steps:
     """The ground station's control steps as its estimate records give them, by time_boot_ms:
-    the leader, and per blimp that follows someone (target, track valid)."""
+    the leader, per blimp that follows someone (target, track valid), per follower in
+    formation its mode (fm_: 0 fallback, 1 slot, 2 separating), and whether the log has the
+    layout records at all (lo_)."""
     leader: dict[int, int]
     follows: dict[int, dict[int, tuple[int, bool]]]
     report: ReadReport
+    modes: dict[int, dict[int, int]] = field(default_factory=dict)
+    layout_records: bool = False
 
 
 def read_steps(tlog: Path, dialect: Any = None) -> Steps:
     reader = TlogReader(tlog, dialect if dialect is not None else mavlink_dialect.load())
     leader: dict[int, int] = {}
     follows: dict[int, dict[int, tuple[int, bool]]] = {}
+    modes: dict[int, dict[int, int]] = {}
+    layout = False
     for rec in reader:
         msg = rec.msg
         if msg.get_type() != "NAMED_VALUE_INT" or msg.get_srcComponent() != MAV_COMP_ID_LOG:
@@ -81,7 +92,40 @@ def read_steps(tlog: Path, dialect: Any = None) -> Steps:
             follows.setdefault(ms, {})
         elif m := _VALID.match(msg.name):
             follows.setdefault(ms, {})[int(m.group(1))] = (int(m.group(2)), msg.value != 0)
-    return Steps(leader, follows, reader.report)
+        elif m := _MODE.match(msg.name):
+            modes.setdefault(ms, {})[int(m.group(1))] = int(msg.value)
+        elif not layout and _LAYOUT.match(msg.name):
+            layout = True
+    return Steps(leader, follows, reader.report, modes, layout or bool(modes))
+
+
+def fallback_times(steps: Steps) -> dict[int, dict[str, float | None]] | None:
+    """Per follower (every blimp that followed another at some step): its time in formation
+    (steps with an fm_ record: following with a valid track), its time in fallback within it
+    (fm_ = 0), and the share [0-1] (None without time in formation). Each step stands for the
+    time to the next one, the last for the median step (sitl/metrics.py sample_durations, as
+    blind_s). None where the log has no layout records (recorded before them)."""
+    if not steps.layout_records:
+        return None
+    times = sorted(steps.leader)
+    if len(times) < 2:
+        dur = [0.0] * len(times)
+    else:
+        dt = [(b - a) / 1000.0 for a, b in zip(times, times[1:])]
+        dur = dt + [sorted(dt)[len(dt) // 2]]
+    followers = sorted({s for fol in steps.follows.values() for s in fol}
+                       | {s for m in steps.modes.values() for s in m})
+    out = {}
+    for s in followers:
+        formation = fallback = 0.0
+        for ms, d in zip(times, dur, strict=True):
+            mode = steps.modes.get(ms, {}).get(s)
+            if mode is not None:
+                formation += d
+                fallback += d if mode == FALLBACK else 0.0
+        out[s] = {"formation_s": formation, "fallback_s": fallback,
+                  "fallback_share": fallback / formation if formation > 0 else None}
+    return out
 
 
 def read_truth(path: Path) -> tuple[dict[int, dict[int, tuple[float, float, float, float]]],
@@ -187,7 +231,7 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
     contacts = {"collisions": contact_starts,
                 "min_centre_distance_m": experiment.min_centre_distance_m(np.array(heights),
                                                                           traj.pos_m)}
-    return traj, steps.report, contacts
+    return traj, steps.report, contacts, fallback_times(steps)
 
 
 # ---- scoring ------------------------------------------------------------------------------------
@@ -206,7 +250,7 @@ def trial_metrics(path: Path, course_json: Path | None = None,
     from its samples CSV or its .tlog + ground truth; and the tlog's ReadReport (None for a
     CSV)."""
     experiment, metrics, config = _experiment()
-    report = None
+    report, fallback = None, None
     if is_samples_csv(path):
         _, trial = _course(path, course_json)
         traj = experiment.read_samples_csv(path)
@@ -216,7 +260,7 @@ def trial_metrics(path: Path, course_json: Path | None = None,
             truth = beside(path, ".truth.csv")
             if not truth.exists() and path.with_name("truth.csv").exists():
                 truth = path.with_name("truth.csv")
-        traj, report, contacts = trajectory_from_log(path, truth)
+        traj, report, contacts, fallback = trajectory_from_log(path, truth)
         _, trial = _course(path, course_json)
         source = f"tlog + {truth.name}"
     d_setpoint_m = config.sitl_config(len(traj.order)).formation.d_setpoint_m
@@ -227,6 +271,8 @@ def trial_metrics(path: Path, course_json: Path | None = None,
            "samples": int(len(traj.t_s)), "d_setpoint_m": d_setpoint_m, **m.as_dict()}
     if report is not None:              # the ground truth has the contacts (a CSV has not)
         out.update(contacts)
+    if fallback is not None:            # the formation-mode records (fm_<k>)
+        out["fallback"] = {str(s): v for s, v in fallback.items()}
     return out, report
 
 
@@ -238,5 +284,9 @@ def format_text(m: dict) -> str:
              f"{m['reference_area_m2']:.3f} m^2)"]
     lines += [f"{k:24s} {v}" for k, v in m.items()
               if k not in ("trial", "source", "samples", "completed", "why_not",
-                           "average_area_m2", "area_rmse_m2", "reference_area_m2")]
+                           "average_area_m2", "area_rmse_m2", "reference_area_m2", "fallback")]
+    for s, f in (m.get("fallback") or {}).items():
+        of = ("never in formation" if f["fallback_share"] is None else
+              f"{100 * f['fallback_share']:.1f} % of its {f['formation_s']:.2f} s in formation")
+        lines.append(f"fallback   blimp {s}: {f['fallback_s']:.2f} s, {of}")
     return "\n".join(lines) + "\n"
