@@ -105,6 +105,71 @@ def test_top_view_is_the_layout_in_the_leaders_frame(swarm, browser_page):
                lambda: "2 (" not in (page.text_content("#unplaced") or ""))
 
 
+def drawn_layout(page) -> dict[int, tuple[float, float, float]]:
+    """{sysid: (n, e [m], yaw [rad])} of the blimps the page's top view last drew (ui.js
+    `ui.drawn`: canvas px back to metres in the leader's frame)."""
+    drawn = page.evaluate("() => window.blimpUi.drawn || {}")
+    return {int(s): ((d["cy"] - d["y"]) / d["scale"], (d["x"] - d["cx"]) / d["scale"], d["yaw"])
+            for s, d in drawn.items()}
+
+
+# The drawn view holds still: each blimp's bearing from the leader to 2 deg, its heading to 3 deg,
+# its range to 0.1 m, over 3 s. A view that rotates per blimp is off by the start heading
+# differences: in scenario random 339 they are tens of degrees (the test asserts over 20 deg),
+# ten times the angle tolerances. The range carries the layout's range noise, which is not a
+# rotation: eqs 2-3 err by 3 % (layout.py range_sigma_frac), 0.07 m a sighting at 2.4 m, and
+# still blimps were measured to move 15-49 mm in range but under 0.2 deg in bearing and heading
+# (the gyros drift some 0.2 deg/s, issue 15: 8-9 deg in 40 s, 0.6 deg over 3 s).
+HOLD_BEARING_RAD, HOLD_HEADING_RAD, HOLD_RANGE_M = math.radians(2.0), math.radians(3.0), 0.1
+
+
+def test_top_view_drawn_on_the_page_holds_still(swarm, browser_page):
+    """Blimps started at different headings, nothing moving: the top view the page draws (its
+    canvas, in the leader's frame) puts every placed blimp at the same place and heading at three
+    moments 1.5 s apart, and the followers where the room has them relative to the leader."""
+    page = browser_page
+    truth = swarm.truth_latest()
+    yaws = [v[5] for _, v in truth.values()]
+    spread = max(abs(_wrap(a - b)) for a in yaws for b in yaws)
+    assert spread > math.radians(20), "the blimps must start at different headings"
+    wait_until("the page drawing blimp 2 placed",
+               lambda: 2 in drawn_layout(page) and swarm.state()["estimated"].get(
+                   "2", {}).get("observable"), 30)
+    moments, still = [], []
+    for _ in range(3):
+        moments.append(drawn_layout(page))
+        still.append({s: v[:2] for s, (_, v) in swarm.truth_latest().items()})
+        time.sleep(1.5)
+    # nothing moved in the room (so the view has no reason to)
+    for s in still[0]:
+        assert math.dist(still[0][s], still[-1][s]) < 0.02, s
+    first = moments[0]
+    assert len(first) >= 2
+    worst = [0.0, 0.0, 0.0]           # bearing [rad], heading [rad], range [m]
+    for later in moments[1:]:
+        assert set(later) == set(first)
+        for s, (n, e, yaw) in first.items():
+            if s == 1:                 # the leader: at the origin, pointing up, by construction
+                assert later[s] == (n, e, yaw) == (0.0, 0.0, 0.0)
+                continue
+            ln, le, lyaw = later[s]
+            worst = [max(worst[0], abs(_wrap(math.atan2(le, ln) - math.atan2(e, n)))),
+                     max(worst[1], abs(_wrap(lyaw - yaw))),
+                     max(worst[2], abs(math.hypot(ln, le) - math.hypot(n, e)))]
+    print(f"top view drawn over {len(moments)} moments: bearing {math.degrees(worst[0]):.2f} deg,"
+          f" heading {math.degrees(worst[1]):.2f} deg, range {worst[2] * 1000:.0f} mm; start "
+          f"heading spread {math.degrees(spread):.0f} deg")
+    assert worst[0] < HOLD_BEARING_RAD and worst[1] < HOLD_HEADING_RAD
+    assert worst[2] < HOLD_RANGE_M
+    # drawn in the leader's frame, not each blimp's own: blimp 2 where the room has it
+    lead, it = truth[1][1], truth[2][1]
+    dn, de = it[0] - lead[0], it[1] - lead[1]
+    c, s = math.cos(lead[5]), math.sin(lead[5])
+    n, e, yaw = first[2]
+    assert math.hypot(n - (dn * c + de * s), e - (-dn * s + de * c)) < 0.3
+    assert abs(_wrap(yaw - (it[5] - lead[5]))) < math.radians(10)
+
+
 def test_clicking_a_blimp_makes_it_leader(swarm, browser_page):
     page = browser_page
     assert leader_of(swarm) == 1

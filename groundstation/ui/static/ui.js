@@ -305,10 +305,12 @@ function drawEstimated(s) {
       ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x1, y1); ctx.stroke(); ctx.setLineDash([]);
     }
   }
+  ui.drawn = {};                // what the view drew, canvas px (for the browser tests)
   for (const b of s.blimps) {
     const p = s.estimated[String(b.sysid)];
     if (!p) continue;
     const [x, y] = pos(p);
+    ui.drawn[b.sysid] = { x, y, yaw: p.yaw || 0, cx: W / 2, cy: H / 2, scale };
     drawBlimp(ctx, x, y, p.yaw || 0, ui.hello.colours[b.sysid], String(b.sysid), b.leader, p.observable === false);
   }
   $("unplaced").textContent = unplaced.length ? `not placed (no track): ${unplaced.join(", ")}` : "";
