@@ -17,6 +17,7 @@ import importlib
 import json
 import math
 import re
+import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,8 +112,8 @@ def fallback_times(steps: Steps) -> dict[int, dict[str, float | None]] | None:
     if len(times) < 2:
         dur = [0.0] * len(times)
     else:
-        dt = [(b - a) / 1000.0 for a, b in zip(times, times[1:])]
-        dur = dt + [sorted(dt)[len(dt) // 2]]
+        dt = [(b - a) / 1000.0 for a, b in zip(times, times[1:], strict=False)]
+        dur = dt + [statistics.median(dt)]
     followers = sorted({s for fol in steps.follows.values() for s in fol}
                        | {s for m in steps.modes.values() for s in m})
     out = {}
