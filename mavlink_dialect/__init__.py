@@ -87,7 +87,8 @@ def xml_digest() -> str:
 
 
 # Connect-time compatibility check (docs/dialect.md "Compatibility"): the firmware reports these
-# 8 ASCII hex digits in AUTOPILOT_VERSION.flight_custom_version (build/firmware/gen/dialect_checksum.h).
+# 8 ASCII hex digits in AUTOPILOT_VERSION.flight_custom_version
+# (build/firmware/gen/dialect_checksum.h).
 CHECKSUM_LEN = 8
 
 

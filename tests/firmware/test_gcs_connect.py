@@ -10,8 +10,11 @@ from __future__ import annotations
 import pytest
 
 from tests.firmware import linkbus as lb
-from tests.firmware.test_link_signing import blimp, gs, signed  # noqa: F401  (fixtures)
-from tests.firmware.test_params_mavlink import table  # noqa: F401  (fixture)
+from tests.firmware import test_link_signing, test_params_mavlink
+
+# the fixtures of a keyed host-build blimp and its signed ground station, and the parameter table
+blimp, gs, signed = test_link_signing.blimp, test_link_signing.gs, test_link_signing.signed
+table = test_params_mavlink.table
 
 
 def ask(blimp, gs, build, seconds: float = 0.1) -> list:
@@ -35,7 +38,7 @@ def test_qgc_connect_sequence(blimp, gs, dialect, table):  # noqa: F811
     (v,) = lb.of_type(msgs, "AUTOPILOT_VERSION")
     assert v.capabilities & d.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert bytes(v.flight_custom_version).decode("ascii").isalnum()
-    # 2. PROTOCOL_VERSION: answered, not DENIED (else QGC falls back to MAVLink 1, which cannot sign)
+    # 2. PROTOCOL_VERSION: answered, not DENIED (else QGC falls back to MAVLink 1: unsigned)
     msgs = ask(blimp, gs, request(d, d.MAVLINK_MSG_ID_PROTOCOL_VERSION))
     assert acks(msgs, d.MAV_CMD_REQUEST_MESSAGE) == [d.MAV_RESULT_ACCEPTED]
     (pv,) = lb.of_type(msgs, "PROTOCOL_VERSION")
@@ -92,7 +95,8 @@ def test_qgc_connect_sequence(blimp, gs, dialect, table):  # noqa: F811
 
 
 def arm(blimp, gs, dialect):
-    msgs = ask(blimp, gs, lambda m: lb.command(dialect, m, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+    msgs = ask(blimp, gs,
+               lambda m: lb.command(dialect, m, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
     assert acks(msgs, dialect.MAV_CMD_COMPONENT_ARM_DISARM) == [dialect.MAV_RESULT_ACCEPTED]
 
 

@@ -199,7 +199,7 @@ def test_autopilot_version_on_request(blimp, mav, dialect, case, name, p1):
     kinds = [m.get_type() for m in msgs if m.get_type() in ("COMMAND_ACK", "AUTOPILOT_VERSION")]
     assert kinds == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
     version = lb.of_type(msgs, "AUTOPILOT_VERSION")[0]
-    # parameters go as REAL32 only: neither encoding bit (QGroundControl would decode C-cast or bytewise)
+    # parameters go as REAL32 only: neither encoding bit (QGC would decode C-cast or bytewise)
     assert not version.capabilities & dialect.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     assert not version.capabilities & dialect.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     assert version.capabilities & dialect.MAV_PROTOCOL_CAPABILITY_MAVLINK2

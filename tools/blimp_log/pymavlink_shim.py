@@ -74,10 +74,11 @@ def mode_map() -> dict[str, dict[str, str]]:
     return {str(d.MAV_TYPE_AIRSHIP): names}
 
 
-def write_mode_map(home: str | Path = Path.home()) -> Path:
+def write_mode_map(home: str | Path | None = None) -> Path:
     """Write <home>/.pymavlink/custom_mode_map.json (pymavlink reads it at import: mavutil's
-    AP_MAV_TYPE_MODE_MAP), so that MAVProxy prints HOLD, OPERATOR, FOLLOWER; returns the file."""
-    target = Path(home) / ".pymavlink" / "custom_mode_map.json"
+    AP_MAV_TYPE_MODE_MAP), so that MAVProxy prints HOLD, OPERATOR, FOLLOWER; returns the file.
+    <home> is the user's home folder unless given."""
+    target = Path(Path.home() if home is None else home) / ".pymavlink" / "custom_mode_map.json"
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(mode_map(), indent=1, sort_keys=True) + "\n")
     return target
@@ -90,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
                     "--dialect blimp; prints its path.")
     p.add_argument("folder", nargs="?", default=str(DEFAULT_DIR))
     p.add_argument("--mode-map", action="store_true",
-                   help="also write ~/.pymavlink/custom_mode_map.json (our mode names for MAVProxy)")
+                   help="also write ~/.pymavlink/custom_mode_map.json "
+                        "(our mode names for MAVProxy)")
     args = p.parse_args(argv)
     print(write(args.folder))
     if args.mode_map:
