@@ -169,11 +169,6 @@ static struct {
  * each, its state on the stack. */
 static uint8_t out_buf[HOST_SERIAL_BUF];
 
-static bool between_frames(const mavlink_status_t *st)
-{
-    return st->parse_state == MAVLINK_PARSE_STATE_UNINIT || st->parse_state == MAVLINK_PARSE_STATE_IDLE;
-}
-
 static uint64_t check_output(uint64_t hash)
 {
     uint32_t dropped = link_stats()->tx_dropped;
@@ -188,13 +183,13 @@ static uint64_t check_output(uint64_t hash)
         memset(&st, 0, sizeof st);
         memset(&msg, 0, sizeof msg);
         for (size_t k = 0; k < n; k++) {
-            if (between_frames(&st) && out_buf[k] != MAVLINK_STX)
+            if (link_parser_between_frames(&st) && out_buf[k] != MAVLINK_STX)
                 fuzz_fail("port %u: the blimp sent a byte outside any frame (0x%02x)", p, out_buf[k]);
             /* no copy of each frame out of the parser (NULL, NULL): only the framing result is used */
             if (mavlink_frame_char_buffer(&msg, &st, out_buf[k], NULL, NULL) == MAVLINK_FRAMING_BAD_CRC)
                 fuzz_fail("port %u: the blimp sent a frame with a bad CRC", p);
         }
-        if (!between_frames(&st)) fuzz_fail("port %u: the blimp's output ends inside a frame", p);
+        if (!link_parser_between_frames(&st)) fuzz_fail("port %u: the blimp's output ends inside a frame", p);
     }
     return hash;
 }

@@ -253,8 +253,9 @@ class Pipeline:
         self.assistant.update(t_s, self.cfg.order, leader, out.command.yaw,
                               tel.yaw_rate_rad_s if tel else None)
         self.last_command = out.command
-        self._layout_now = None if self.cfg.formation.shape == "paper" else self.layout_at(t_s)
-        self._layout_step_s = None if self.cfg.formation.shape == "paper" else t_s
+        slots = self.cfg.formation.shape != "paper"     # the paper's law needs no layout
+        self._layout_now = self.layout_at(t_s) if slots else None
+        self._layout_step_s = t_s if slots else None
         setpoints = {}
         for sysid in self.cfg.order:
             try:

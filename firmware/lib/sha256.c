@@ -80,6 +80,15 @@ static inline uint32_t ror(uint32_t x, unsigned n) { return (x >> n) | (x << (32
         (h)[7] += hh;                                                                              \
     } while (0)
 
+/* Rounds 32-63 from the message schedule's window (each block but the cached padding one). */
+#define ROUNDS_32_TO_63()                                                                          \
+    do {                                                                                           \
+        for (int t_ = 32; t_ < 64; t_ += 16) { /* t_ mod 16 = 0: constant window indices */      \
+            EIGHT(t_, KSCHED);                                                                     \
+            EIGHT(t_ + 8, KSCHED);                                                                 \
+        }                                                                                          \
+    } while (0)
+
 static inline uint32_t load_be32(const uint8_t *p)
 {
     return ((uint32_t)p[0] << 24) | ((uint32_t)p[1] << 16) | ((uint32_t)p[2] << 8) | (uint32_t)p[3];
@@ -121,10 +130,7 @@ static void compress_keyed(uint32_t h[8], const sha256_prefix32_t *p, const uint
     EIGHT(8, KWIN);
     EIGHT(16, KSCHED_KEYED);
     EIGHT(24, KSCHED_KEYED);
-    for (int t = 32; t < 64; t += 16) {
-        EIGHT(t, KSCHED);
-        EIGHT(t + 8, KSCHED);
-    }
+    ROUNDS_32_TO_63();
     ADD_VARS(h);
 }
 
@@ -142,10 +148,7 @@ static void compress_short_last(uint32_t h[8], const uint8_t block[64], uint32_t
     EIGHT(8, KWIN);
     EIGHT(16, KSCHED);
     EIGHT(24, KSCHED);
-    for (int t = 32; t < 64; t += 16) {
-        EIGHT(t, KSCHED);
-        EIGHT(t + 8, KSCHED);
-    }
+    ROUNDS_32_TO_63();
     ADD_VARS(h);
 }
 

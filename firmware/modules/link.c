@@ -973,9 +973,13 @@ bool link_signing_active(void) { return L.keyed; }
 uint64_t link_signing_timestamp(void) { return L.signing.timestamp; }
 
 /* Read here: the library's channel status array is static to this translation unit. */
+bool link_parser_between_frames(const mavlink_status_t *status)
+{
+    return status->parse_state == MAVLINK_PARSE_STATE_IDLE || status->parse_state == MAVLINK_PARSE_STATE_UNINIT;
+}
+
 bool link_rx_idle(uint8_t port)
 {
     if (port >= HAL_SERIAL_PORTS) return false;
-    uint8_t state = mavlink_get_channel_status(link_chan(port))->parse_state;
-    return state == MAVLINK_PARSE_STATE_IDLE || state == MAVLINK_PARSE_STATE_UNINIT;
+    return link_parser_between_frames(mavlink_get_channel_status(link_chan(port)));
 }

@@ -59,3 +59,7 @@ uint64_t link_signing_timestamp(void);
  * the next byte it reads may start a frame; false inside a frame and for a port that does not exist.
  * For the fuzz harnesses (fuzz/fw_harness.c), which end a frame left open before sending one whole. */
 bool link_rx_idle(uint8_t port);
+/* The same test on any MAVLink parser's status (the fuzz harnesses' own parser of what the blimp
+ * sends, too). */
+struct __mavlink_status;
+bool link_parser_between_frames(const struct __mavlink_status *status);

@@ -17,7 +17,6 @@ import importlib
 import json
 import math
 import re
-import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -100,30 +99,26 @@ def read_steps(tlog: Path, dialect: Any = None) -> Steps:
     return Steps(leader, follows, reader.report, modes, layout or bool(modes))
 
 
-def fallback_times(steps: Steps) -> dict[int, dict[str, float | None]] | None:
+def fallback_times(steps: Steps, durations) -> dict[int, dict[str, float | None]] | None:
     """Per follower (every blimp that followed another at some step): its time in formation
     (steps with an fm_ record: following with a valid track), its time in fallback within it
-    (fm_ = 0), and the share [0-1] (None without time in formation). Each step stands for the
-    time to the next one, the last for the median step (sitl/metrics.py sample_durations, as
-    blind_s). None where the log has no layout records (recorded before them)."""
+    (fm_ = 0), and the share [0-1] (None without time in formation). `durations`: how long each
+    step stands for, in the order of the steps' times (sitl/metrics.py sample_durations of the
+    trajectory, as for blind_s). None where the log has no layout records (recorded before
+    them)."""
     if not steps.layout_records:
         return None
     times = sorted(steps.leader)
-    if len(times) < 2:
-        dur = [0.0] * len(times)
-    else:
-        dt = [(b - a) / 1000.0 for a, b in zip(times, times[1:], strict=False)]
-        dur = dt + [statistics.median(dt)]
     followers = sorted({s for fol in steps.follows.values() for s in fol}
                        | {s for m in steps.modes.values() for s in m})
     out = {}
     for s in followers:
         formation = fallback = 0.0
-        for ms, d in zip(times, dur, strict=True):
+        for ms, d in zip(times, durations, strict=True):
             mode = steps.modes.get(ms, {}).get(s)
             if mode is not None:
-                formation += d
-                fallback += d if mode == FALLBACK else 0.0
+                formation += float(d)
+                fallback += float(d) if mode == FALLBACK else 0.0
         out[s] = {"formation_s": formation, "fallback_s": fallback,
                   "fallback_share": fallback / formation if formation > 0 else None}
     return out
@@ -232,7 +227,7 @@ def trajectory_from_log(tlog: Path, truth: Path, camera_x_m: float | None = None
     contacts = {"collisions": contact_starts,
                 "min_centre_distance_m": experiment.min_centre_distance_m(np.array(heights),
                                                                           traj.pos_m)}
-    return traj, steps.report, contacts, fallback_times(steps)
+    return traj, steps.report, contacts, fallback_times(steps, metrics.sample_durations(traj.t_s))
 
 
 # ---- scoring ------------------------------------------------------------------------------------
