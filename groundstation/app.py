@@ -87,6 +87,7 @@ def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
 
 REASSIGN_EVERY_S = 1.0    # slot assignment reconsidered this often (Pipeline.slot_for) ...
 REASSIGN_GAIN_M2 = 0.3    # ... and changed only for a gain this large
+JOIN_MIN_RANGE_FRACTION = 0.8   # a follower of a follower joins the leader no nearer (can_join)
 
 
 @dataclass
@@ -122,7 +123,10 @@ class Pipeline:
                                           params)
                          for b in cfg.blimps}
         self.events = EventStream()          # what happens, typed (groundstation/events.py)
-        self.swarm = Swarm(cfg.order, cfg.initial_leader, f.search_timeout_s, self.events)
+        self.swarm = Swarm(cfg.order, cfg.initial_leader, f.search_timeout_s, self.events,
+                           switch_timeout_s=f.switch_timeout_s,
+                           keep_tracks=f.handover_keep_tracks)
+        self.handover_turning = False     # the automatic handover turned the leader this step
         self.assistant = SwitchAssistant(f.assistant_turn_rate_rad_s, hold_s=f.assistant_hold_s)
         self.status = {b.sysid: BlimpStatus(b.sysid) for b in cfg.blimps}
         self.incompatible: dict[int, str] = {}   # sysid -> what to flash (docs/dialect.md)
@@ -230,6 +234,16 @@ class Pipeline:
         est = self.estimate(observer, target, t_s)
         return est is not None and est.valid
 
+    def can_join(self, observer: int, target: int, t_s: float) -> bool:
+        """observer may take target as whom it follows now: a valid track with a range
+        measured (not bearing-only) no nearer than JOIN_MIN_RANGE_FRACTION of d_setpoint (a
+        blimp right in front, seen past, is no place to follow from)."""
+        est = self.estimate(observer, target, t_s)
+        f = self.cfg.formation
+        return (est is not None and est.valid and est.seen
+                and est.distance_sigma_m <= f.range_sigma_max_m
+                and est.distance_m >= JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m)
+
     # -- the control step --------------------------------------------------------------------
 
     def step(self, t_s: float, operator: OperatorOutput | None = None) -> dict[int, Setpoint]:
@@ -247,15 +261,19 @@ class Pipeline:
         if out.leader_request:
             self.swarm.request_switch(out.leader_request, t_s, "operator")
         self.swarm.tick(t_s, lambda o, g: self.sees(o, g, t_s),
-                        lambda o, g: self.has_track(o, g, t_s))
+                        lambda o, g: self.has_track(o, g, t_s),
+                        lambda o, g: self.can_join(o, g, t_s))
         leader = self.swarm.leader
         tel = self.fresh_telemetry(leader, t_s)
         self.assistant.update(t_s, self.cfg.order, leader, out.command.yaw,
                               tel.yaw_rate_rad_s if tel else None)
         self.last_command = out.command
-        slots = self.cfg.formation.shape != "paper"     # the paper's law needs no layout
-        self._layout_now = self.layout_at(t_s) if slots else None
-        self._layout_step_s = t_s if slots else None
+        # the paper's law needs no layout, only an automatic handover
+        need = self.cfg.formation.shape != "paper" or (
+            self.swarm.pending and self.cfg.formation.handover == "auto")
+        self._layout_now = self.layout_at(t_s) if need else None
+        self._layout_step_s = t_s if need else None
+        self.handover_turning = False
         setpoints = {}
         for sysid in self.cfg.order:
             try:
@@ -313,6 +331,7 @@ class Pipeline:
             self.look_round, command = formation.look_round_step(
                 self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
                 command, t_s)
+            command = self._handover(sysid, command, tel)
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)
         tel = self.fresh_telemetry(sysid, t_s)
@@ -325,16 +344,38 @@ class Pipeline:
             est.blimps.values() if est is not None else ())
         following = self.swarm.role(sysid) is Role.FOLLOWER
         track = self.estimate(sysid, target, t_s)
+        line = formation.sight_line(est.blimps.get(sysid), est.blimps.get(target),
+                                    self.ahead[sysid]) if est is not None else None
         inputs = formation.SlotInputs(
             following=following, target=target, track=track,
             own_height_m=tel.height_m if tel else None,
             own_pitch_rad=tel.pitch_rad if tel else 0.0,
             target_height_m=target_tel.height_m if target_tel else None,
-            slot_bearing_rad=cmd.bearing_rad, slot_range_m=cmd.range_m)
+            slot_bearing_rad=cmd.bearing_rad, slot_range_m=cmd.range_m, predicted=line)
         st.slot, sp = formation.step(st.slot, self.cfg.gains, self.cfg.formation, sysid, inputs,
                                      t_s)
         st.slot_mode = cmd.mode if following and track is not None and track.valid else ""
         return sp
+
+    def _handover(self, leader: int, command: OperatorCommand,
+                  tel: Telemetry | None) -> OperatorCommand:
+        """The automatic handover (formation.handover_yaw): while a switch is pending, the
+        leader's yaw stick turns it toward where the layout places the new leader, unless the
+        operator moves the forward or yaw stick (then the operator's command stands)."""
+        f, new, est = self.cfg.formation, self.swarm.pending, self._layout_now
+        if f.handover != "auto" or not new or est is None or tel is None:
+            return command
+        yaw = formation.handover_yaw(
+            f, formation.sight_line(est.blimps.get(leader), est.blimps.get(new),
+                                    self.ahead[leader]), tel.yaw_rate_rad_s)
+        if yaw is None:
+            return command
+        self.handover_turning = True          # it turns the leader unless the operator flies
+        if (abs(command.forward) > formation.OVERRIDE_STICK
+                or abs(command.yaw) > formation.OVERRIDE_STICK):
+            return command
+        self.status[leader].slot_mode = "handover"
+        return replace(command, yaw=yaw)
 
     def slot_for(self, sysid: int, target: int, t_s: float) -> formation.Slot:
         """This follower's slot among whoever follows target (formation.shape_slots); the
@@ -426,7 +467,10 @@ class Pipeline:
 
     def operator_view(self, t_s: float, poses: dict[int, Pose] | None = None) -> OperatorView:
         return OperatorView(t_s, self.cfg.order, self.swarm.leader, poses or {},
-                            tuple(self.alerts(t_s)), self.swarm.pending)
+                            tuple(self.alerts(t_s)), self.swarm.pending,
+                            follows=self.swarm.following,
+                            auto_handover=self.cfg.formation.handover == "auto",
+                            handover_turning=self.handover_turning)
 
     def role_message_fields(self, time_ms: int) -> dict:
         return self.swarm.role_message(time_ms)

@@ -67,6 +67,8 @@ class Gains:
 
 # The formation shapes (formation.py shape_slots): the paper's law and four slot shapes
 SHAPES = ("triangle", "line", "column", "wedge", "paper")
+# Who turns the old leader toward the new one while a switch is pending
+HANDOVERS = ("auto", "operator")
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,27 @@ class Formation:
     search_backoff_s: float = 3.0
     assistant_turn_rate_rad_s: float = 0.35  # switch assistant: commanded turn "sharp"
     assistant_hold_s: float = 1.0
+    # The handover (docs/groundstation.md "The handover"). "auto": while a switch is pending,
+    # the ground station turns the old leader, the short way, to where the swarm layout places
+    # the new leader (yaw stick gain and rate damping below), unless the operator's stick
+    # moves; "operator": the paper's, the operator yaws it by hand (the Fig. 4 error says so)
+    handover: str = "auto"
+    handover_gain_per_rad: float = 2.5
+    handover_damping_s: float = 0.8
+    # a pending switch without mutual visibility is given up after this long [s]
+    switch_timeout_s: float = 10.0
+    # at a switch, a blimp that holds a valid track of whom it follows keeps following it (the
+    # old leader's followers follow the old leader, which follows the new one) until it holds
+    # a valid track of the new leader, instead of searching for it
+    handover_keep_tracks: bool = True
+    # a searching blimp the layout places within search_close_m straight ahead of its camera
+    # (|bearing| < search_close_bearing_rad) backs away instead of turning: too near to be seen
+    search_close_m: float = 1.0
+    search_close_bearing_rad: float = 0.5
+    # ... for the first search_directed_s of a search, unless the target was in view less than
+    # search_recent_s before (then toward where it was last seen)
+    search_directed_s: float = 5.0
+    search_recent_s: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -366,8 +389,19 @@ class _Reader:
             if values["shape"] not in SHAPES:
                 raise self.fail(path + ("shape",), f"unknown shape {values['shape']!r} "
                                 f"(one of: {', '.join(SHAPES)})")
+        if "handover" in data:
+            values["handover"] = self.string(data, path, "handover")
+            if values["handover"] not in HANDOVERS:
+                raise self.fail(path + ("handover",), f"unknown handover "
+                                f"{values['handover']!r} (one of: {', '.join(HANDOVERS)})")
+        if "handover_keep_tracks" in data:
+            keep = data["handover_keep_tracks"]
+            if not isinstance(keep, bool):
+                raise self.fail(path + ("handover_keep_tracks",),
+                                f"expected true or false, got {keep!r}")
+            values["handover_keep_tracks"] = keep
         for f in fields(Formation):
-            if f.name in data and f.name != "shape":
+            if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks"):
                 signed = f.name in ("psi_setpoint_rad", "height_offset_m", "slot_bearing_rad")
                 values[f.name] = self.number(data, path, f.name, positive=not signed)
         return Formation(**{**base.__dict__, **values})

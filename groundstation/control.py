@@ -148,15 +148,17 @@ def forward_feed_forward(gains: Gains, pitch_cmd_rad: float, v_cmd_m_s: float,
 
 
 def search_setpoint(sysid: int, gains: Gains, formation: Formation, height_m: float | None,
-                    direction: float, searched_s: float = 0.0) -> Setpoint:
+                    direction: float, searched_s: float = 0.0,
+                    back_away: bool = False) -> Setpoint:
     """SEARCHING: rotate in place (yaw torque toward where the target was last seen), no
     forward force, level pitch, hold height_m (the formation height when None). The caller
     passes a fixed height (the target's, or where the search began), never the blimp's own
     height re-read each step. After searched_s >= search_backoff_after_s, the first
-    search_backoff_s of every search_backoff_after_s back away instead (no turning)."""
+    search_backoff_s of every search_backoff_after_s back away instead (no turning); so does
+    back_away (the target is placed too near ahead to be seen whole)."""
     height = height_m if height_m is not None else formation.height_m
     after, span = formation.search_backoff_after_s, formation.search_backoff_s
-    if searched_s >= after and (searched_s - after) % after < span:
+    if back_away or (searched_s >= after and (searched_s - after) % after < span):
         return Setpoint(sysid, SetpointMode.FOLLOWER, force_x_n=-gains.search_backoff_n,
                         height_m=height).finite()
     torque = math.copysign(gains.search_torque_nm, direction if direction != 0 else 1.0)

@@ -108,6 +108,19 @@ class SearchEnded(BlimpEvent):
 
 
 @dataclass(frozen=True)
+class Regrouped(BlimpEvent):
+    """A blimp that followed another follower after a switch follows the leader now: it holds
+    a valid track of it (swarm.Swarm keep_tracks)."""
+    was_following: int
+    target: int
+    ui_kind: ClassVar[str | None] = "role"
+
+    def text(self) -> str:
+        return (f"blimp {self.blimp} sees the leader, blimp {self.target}: following it "
+                f"(was following blimp {self.was_following})")
+
+
+@dataclass(frozen=True)
 class Rebooted(BlimpEvent):
     searching_for: int               # 0: it leads (a swarm of one)
     ui_kind: ClassVar[str | None] = "role"

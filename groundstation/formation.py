@@ -37,6 +37,7 @@ class SlotState:
     following: int = 0                      # whose track the follower loops last ran on
     last_step_s: float | None = None
     last_bearing: Mapping[int, float] = field(default_factory=dict)  # target -> rad
+    last_valid_s: Mapping[int, float] = field(default_factory=dict)  # target -> its time
     search_height_m: float | None = None    # height held since the search began [m]
     search_since_s: float | None = None     # when the search began
 
@@ -52,6 +53,8 @@ class SlotInputs:
     target_height_m: float | None = None   # the target's own fresh telemetry
     slot_bearing_rad: float = 0.0    # psi_setpoint of eq (8): slot_command()
     slot_range_m: float | None = None  # d_setpoint of eq (5) at the slot (None: the paper's)
+    # where the swarm layout places the target in this blimp's camera (sight_line), if it does
+    predicted: tuple[float, float] | None = None    # (range [m], bearing [rad, > 0 right])
 
 
 HULL_LENGTH_M = DEFAULT_ENVELOPE_LENGTH_M   # the envelope's length and diameter (the
@@ -205,6 +208,37 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
     return SlotCommand(slot.range_m, max(-lim, min(lim, slot.bearing_rad - turn)), "slot")
 
 
+PLACED_SIGMA_M = 0.5      # a layout position this well known (1 sigma) is used to steer by
+
+
+def sight_line(own: BlimpEstimate | None, target: BlimpEstimate | None,
+               camera_ahead_m: float) -> tuple[float, float] | None:
+    """(range [m], bearing [rad, > 0 right]) of target from own's camera (camera_ahead_m ahead
+    of its centre) in the swarm layout, or None when the layout does not place both (and, for
+    own, its heading) to PLACED_SIGMA_M."""
+    if (own is None or target is None or not own.placed or not target.placed
+            or not own.position_sigma_m < PLACED_SIGMA_M
+            or not target.position_sigma_m < PLACED_SIGMA_M
+            or not own.heading_sigma_rad < 0.5):
+        return None
+    c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
+    ex, ey = target.x_m - own.x_m, target.y_m - own.y_m
+    dx, dy = c * ex + s * ey - camera_ahead_m, -s * ex + c * ey
+    return math.hypot(dx, dy), math.atan2(dy, dx)
+
+
+def handover_yaw(f: Formation, line: tuple[float, float] | None,
+                 yaw_rate_rad_s: float) -> float | None:
+    """The automatic handover's yaw stick for the old leader while a switch is pending: toward
+    the new leader's bearing in its camera from the layout (sight_line; atan2, so the short
+    way), handover_gain_per_rad per rad, damped by the gyro yaw rate, within +-1. None without
+    a placement (the operator yaws, the paper's way)."""
+    if line is None:
+        return None
+    stick = f.handover_gain_per_rad * line[1] - f.handover_damping_s * yaw_rate_rad_s
+    return max(-1.0, min(1.0, stick))
+
+
 @dataclass(frozen=True)
 class LookRound:
     """The start-up look-round of one leader: "pending" (no yaw yet), "turning", or "done"
@@ -264,7 +298,8 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
     state = replace(state, last_step_s=t_s)
     track, target = inp.track, inp.target
     if track is not None and track.valid:
-        state = replace(state, last_bearing={**state.last_bearing, target: track.bearing_rad})
+        state = replace(state, last_bearing={**state.last_bearing, target: track.bearing_rad},
+                        last_valid_s={**state.last_valid_s, target: t_s})
     if inp.following and track is not None and track.valid:
         follower = state.follower
         if state.following != target:
@@ -283,5 +318,18 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
     since = state.search_since_s if state.search_since_s is not None else t_s
     state = replace(state, following=0, search_height_m=height0, search_since_s=since)
     height = inp.target_height_m if inp.target_height_m is not None else height0
+    # Toward where the target was last seen when that was a moment ago (it left the frame on
+    # that side); else, for the first search_directed_s, the directed search: toward where the
+    # layout places it (the short way), backing away where it is straight ahead but too near
+    # to be seen whole; else (no placement, or nothing found in that window: a wrong layout is
+    # not followed for long) the scan toward where it was last seen, or
+    # DEFAULT_SEARCH_DIRECTION
+    close = False
     direction = state.last_bearing.get(target, DEFAULT_SEARCH_DIRECTION)
-    return state, search_setpoint(sysid, gains, formation, height, direction, t_s - since)
+    recent = t_s - state.last_valid_s.get(target, -math.inf) <= formation.search_recent_s
+    if not recent and inp.predicted is not None and t_s - since < formation.search_directed_s:
+        rng, direction = inp.predicted
+        close = rng < formation.search_close_m and \
+            abs(direction) < formation.search_close_bearing_rad
+    return state, search_setpoint(sysid, gains, formation, height, direction, t_s - since,
+                                  back_away=close)

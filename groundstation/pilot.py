@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from groundstation.control import Setpoint, SetpointMode
-from groundstation.swarm import Alert, AlertKind, Side, side_of, turn_rule
+from groundstation.swarm import Alert, AlertKind, Side, side_of, turn_choice
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,9 @@ class OperatorView:
     poses: dict[int, Pose] = field(default_factory=dict)
     alerts: tuple[Alert, ...] = ()
     pending: int = 0
+    follows: dict[int, int] = field(default_factory=dict)   # whom each blimp follows (0: none)
+    auto_handover: bool = False      # the ground station turns the old leader at a switch
+    handover_turning: bool = False   # ... and placed the new leader to do it at the last step
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,7 @@ class ScriptedPilot:
         self._sticks = OperatorCommand()
         self._last_t: float | None = None
         self.requests: list[tuple[float, int, Side]] = []
+        self._asked_s = -math.inf      # the view time of its last switch request
         self.done = False
 
     def _delayed(self, view: OperatorView) -> OperatorView | None:
@@ -211,14 +215,22 @@ class ScriptedPilot:
                 if self.next_wp in self.switch_at and self.next_wp + 1 < len(self.waypoints):
                     side = side_of(me.yaw_rad, (me.north_m, me.east_m),
                                    self.waypoints[self.next_wp + 1])
-                    request = turn_rule(v.order, v.leader, side)
+                    request = turn_choice(v.order, v.leader, side, v.follows,
+                                          _lateral(me, v.poses))
                     self.requests.append((v.t_s, request, side))
+                    self._asked_s = v.t_s
                 self.next_wp += 1
         if self.next_wp >= len(self.waypoints):
             self.done = True
             return OperatorCommand(0.0, vertical, self._yaw_toward(me, None)), request
         blind = any(a.kind is AlertKind.LEADER_SELECTION and a.sysid == v.leader
                     for a in v.alerts)
+        # the ground station turns the old leader (the automatic handover): hands off the yaw
+        # and forward sticks while the switch is pending, and while its own request is still
+        # on its way (the views of the reaction delay predate it)
+        asked = request or v.t_s <= self._asked_s + self.p.reaction_delay_s
+        if v.auto_handover and (asked or v.pending) and not (blind and not v.handover_turning):
+            return OperatorCommand(0.0, vertical, 0.0), request
         if blind and v.pending in v.poses:
             other = v.poses[v.pending]
             # the paper: the operator rotates the leader until it sees the new leader
@@ -234,6 +246,13 @@ class ScriptedPilot:
         if abs(error) < self.p.yaw_deadband_rad:
             error = 0.0
         return self.p.yaw_gain_per_rad * error - self.p.yaw_rate_damping_s * me.yaw_rate_rad_s
+
+
+def _lateral(me: Pose, poses: dict[int, Pose]) -> dict[int, float]:
+    """Each blimp's place to the right of me [m], as the operator sees the room."""
+    c, s = math.cos(me.yaw_rad), math.sin(me.yaw_rad)
+    return {k: -s * (p.north_m - me.north_m) + c * (p.east_m - me.east_m)
+            for k, p in poses.items()}
 
 
 def _heading_error(me: Pose, point: tuple[float, float]) -> float:

@@ -18,6 +18,7 @@ from groundstation.events import (
     AlertRaised,
     EventStream,
     Rebooted,
+    Regrouped,
     SearchEnded,
     SearchStarted,
     SwarmEvent,
@@ -46,6 +47,7 @@ class AlertKind(Enum):
     INCOMPATIBLE = "incompatible"           # firmware built from another dialect: not flown
     REBOOTED = "rebooted"                   # restarted in flight: re-armed, rejoining
     CONTROLLER_ERROR = "controller_error"   # a blimp's setpoint step raised: it holds
+    SWITCH_TIMED_OUT = "switch_timed_out"   # a pending switch waited past its timeout
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,27 @@ def turn_rule(order: tuple[int, ...], leader: int, side: Side) -> int:
     i = order.index(leader)
     step = 1 if side is Side.LEFT else 2
     return order[(i + step) % len(order)]
+
+
+def turn_choice(order: tuple[int, ...], leader: int, side: Side,
+                follows: dict[int, int] | None = None,
+                lateral_m: dict[int, float] | None = None) -> int:
+    """The turn rule generalised: the new leader must see the leader (mutual visibility), so
+    it is one of the leader's own followers (follows; all the others where none does); among
+    them the one farthest to the turn side (lateral_m: each blimp's place to the leader's
+    right [m], from the layout or what the operator sees), else the paper's i+1/i+2 where it
+    is one of them, else the first of them in swarm order. For the paper's triangle (i+1 on
+    the left, i+2 on the right, both following the leader) this is the paper's rule."""
+    paper = turn_rule(order, leader, side)
+    direct = [s for s in order if s != leader and follows and follows.get(s) == leader]
+    if not direct:
+        direct = [s for s in order if s != leader]
+    if not direct:
+        return paper
+    if lateral_m is not None and all(s in lateral_m for s in direct):
+        sign = 1.0 if side is Side.RIGHT else -1.0
+        return max(direct, key=lambda s: (sign * lateral_m[s], s == paper))
+    return paper if paper in direct else direct[0]
 
 
 def side_of(heading_rad: float, from_ne: tuple[float, float], to_ne: tuple[float, float]) -> Side:
@@ -97,7 +120,10 @@ class SwarmState:
     phase: Phase = Phase.STEADY
     pending: int = 0                        # requested new leader while PENDING
     pending_source: str = ""
+    pending_since_s: float = 0.0            # when the pending switch was asked for
     epoch: int = 0
+    switch_timeout_s: float = math.inf      # a pending switch is given up after this long
+    now_s: float = 0.0                      # the time of the event being handled
     search_since_s: dict[int, float] = field(default_factory=dict)
     alerts: dict[tuple[AlertKind, int], Alert] = field(default_factory=dict)
 
@@ -120,6 +146,10 @@ def _g_mutual(s: SwarmState, new: int, sees: Sees | None) -> bool:
     return sees(s.leader, s.pending) and sees(s.pending, s.leader)
 
 
+def _g_timed_out(s: SwarmState, new: int, sees: Sees | None) -> bool:
+    return s.now_s - s.pending_since_s >= s.switch_timeout_s
+
+
 def _g_leader_blind(s: SwarmState, new: int, sees: Sees | None) -> bool:
     return not sees(s.leader, s.pending)
 
@@ -139,8 +169,10 @@ SWITCH_TABLE = [
     (Phase.PENDING, Event.REQUEST, _g_always, "set_pending", Phase.PENDING),
     (Phase.PENDING, Event.CANCEL, _g_always, "cancel", Phase.STEADY),
     (Phase.STEADY, Event.CANCEL, _g_always, "nothing", Phase.STEADY),
-    # each tick: switch on mutual visibility, else tell the operator what blocks it
+    # each tick: switch on mutual visibility, else give up past the timeout (the old leader
+    # keeps the lead), else tell the operator what blocks it
     (Phase.PENDING, Event.TICK, _g_mutual, "switch", Phase.STEADY),
+    (Phase.PENDING, Event.TICK, _g_timed_out, "time_out", Phase.STEADY),
     (Phase.PENDING, Event.TICK, _g_leader_blind, "error_leader_blind", Phase.PENDING),
     (Phase.PENDING, Event.TICK, _g_new_blind, "error_new_blind", Phase.PENDING),
     (Phase.STEADY, Event.TICK, _g_always, "nothing", Phase.STEADY),
@@ -173,15 +205,24 @@ class Swarm:
     events (groundstation/events.py) into `events` (its own stream unless one is given)."""
 
     def __init__(self, order: tuple[int, ...], leader: int, search_timeout_s: float = 20.0,
-                 events: EventStream | None = None):
+                 events: EventStream | None = None, switch_timeout_s: float = math.inf,
+                 keep_tracks: bool = False):
+        """switch_timeout_s: a pending switch is given up after this long (the old leader
+        keeps the lead, SWITCH_TIMED_OUT alert). keep_tracks: at a switch, a blimp holding a
+        valid track of whom it follows keeps following it (the old leader's followers follow
+        the old leader, which follows the new one) instead of searching for the new leader; a
+        follower of another follower re-joins the leader as soon as it holds a valid track of
+        it (docs/groundstation.md "The handover")."""
         if leader not in order:
             raise ValueError(f"leader {leader} is not in the swarm {order}")
         self.search_timeout_s = search_timeout_s
+        self.keep_tracks = keep_tracks
         self.events = events if events is not None else EventStream()
         self._t_s = 0.0                     # time of the call being handled (for events)
+        self._tracks: Tracks | None = None  # the tick's tracks (for the handover)
         roles = {s: (Role.LEADER if s == leader else Role.SEARCHING) for s in order}
         follows = {s: (0 if s == leader else leader) for s in order}
-        self.s = SwarmState(order, leader, roles, follows)
+        self.s = SwarmState(order, leader, roles, follows, switch_timeout_s=switch_timeout_s)
         for sysid in order:
             if sysid != leader:
                 self.s.search_since_s[sysid] = 0.0
@@ -227,7 +268,7 @@ class Swarm:
     def request_switch(self, new_leader: int, t_s: float, source: str = "operator") -> str:
         """The operator (or the turn rule, or an accepted assistant proposal) asks for a new
         leader. Returns the action taken."""
-        self._t_s = t_s
+        self._t_s = self.s.now_s = t_s
         self.s.pending_source = source
         return self._dispatch(Event.REQUEST, t_s, new_leader, None)
 
@@ -267,11 +308,15 @@ class Swarm:
         self._emit(Rebooted(t_s, sysid, self.s.follows[sysid] if sysid != self.s.leader else 0))
         return self.s.leader
 
-    def tick(self, t_s: float, sees: Sees, tracks: Tracks | None = None) -> str:
-        """Advance the switch (mutual visibility) and every non-leader's role."""
-        self._t_s = t_s
+    def tick(self, t_s: float, sees: Sees, tracks: Tracks | None = None,
+             joins: Tracks | None = None) -> str:
+        """Advance the switch (mutual visibility, timeout) and every non-leader's role. joins:
+        "observer may follow target now" for a follower of a follower that sees the leader
+        (its track valid at a range it can follow from; tracks where not given)."""
+        self._t_s = self.s.now_s = t_s
+        self._tracks = tracks or sees
         action = self._dispatch(Event.TICK, t_s, 0, sees)
-        self._update_followers(t_s, sees, tracks or sees)
+        self._update_followers(t_s, sees, tracks or sees, joins or tracks or sees)
         return action
 
     def _dispatch(self, event: Event, t_s: float, new: int, sees: Sees | None) -> str:
@@ -295,6 +340,9 @@ class Swarm:
 
     def _a_set_pending(self, t_s: float, new: int) -> None:
         self._clear(AlertKind.SWITCH_REFUSED)
+        self._clear(AlertKind.SWITCH_TIMED_OUT)
+        if self.s.pending != new or self.s.phase is not Phase.PENDING:
+            self.s.pending_since_s = t_s     # a repeated request does not restart the clock
         if self.s.pending != new:
             self._clear(AlertKind.LEADER_SELECTION)
         self.s.pending = new
@@ -304,6 +352,14 @@ class Swarm:
         self._emit(SwitchCancelled(t_s, self.s.pending))
         self.s.pending = 0
         self._clear(AlertKind.LEADER_SELECTION)
+
+    def _a_time_out(self, t_s: float, new: int) -> None:
+        old, target = self.s.leader, self.s.pending
+        waited = t_s - self.s.pending_since_s
+        self._a_cancel(t_s, new)
+        self._raise(AlertKind.SWITCH_TIMED_OUT, target,
+                    f"switch to blimp {target} given up after {waited:.0f} s without mutual "
+                    f"visibility: blimp {old} keeps the lead", t_s)
 
     def _a_error_leader_blind(self, t_s: float, new: int) -> None:
         old, target = self.s.leader, self.s.pending
@@ -325,30 +381,45 @@ class Swarm:
         """The lead passes to `new` (a new epoch). The old leader follows it at once when
         old_follows (after a switch it sees it: mutual visibility), else searches for it; every
         other blimp searches for it (the follow table turns a search that already sees the new
-        leader into following at the next tick)."""
+        leader into following at the next tick), except with keep_tracks one that holds a
+        valid track of whom it follows (not the new leader, nor an old leader that does not
+        follow): it keeps following it, a tree of depth 2, undone by _update_followers."""
         old = self.s.leader
         self.s.leader = new
         self.s.epoch = (self.s.epoch + 1) & 0xFFFF
         self._clear(AlertKind.LEADER_SELECTION)
+        tracks = self._tracks
         for sysid in self.s.order:
+            target = self.s.follows[sysid]
             if sysid == new:
                 self.s.roles[sysid], self.s.follows[sysid] = Role.LEADER, 0
                 self.s.search_since_s.pop(sysid, None)
                 self._clear(AlertKind.LOST_LEADER, sysid)
             elif sysid == old and old_follows:
                 self.s.roles[sysid], self.s.follows[sysid] = Role.FOLLOWER, new
+            elif (self.keep_tracks and tracks is not None and target not in (0, new)
+                  and (target != old or old_follows)
+                  and self.s.roles[sysid] is Role.FOLLOWER and tracks(sysid, target)):
+                pass                                # keeps following: no search
             else:
                 self.s.roles[sysid], self.s.follows[sysid] = Role.SEARCHING, new
                 self.s.search_since_s[sysid] = t_s
                 self._clear(AlertKind.LOST_LEADER, sysid)
         self._emit(Switched(t_s, old, new, self.s.epoch, why))
 
-    def _update_followers(self, t_s: float, sees: Sees, tracks: Tracks) -> None:
+    def _update_followers(self, t_s: float, sees: Sees, tracks: Tracks, joins: Tracks) -> None:
+        leader = self.s.leader
         for sysid in self.s.order:
             role = self.s.roles[sysid]
             if role not in (Role.FOLLOWER, Role.SEARCHING):
                 continue
             target = self.s.follows[sysid]
+            if target not in (0, leader) and joins(sysid, leader):
+                # it follows a follower and holds a valid track of the leader: it re-joins the
+                # leader (never a cycle: the leader follows nobody)
+                self.s.follows[sysid] = leader
+                self._emit(Regrouped(t_s, sysid, target, leader))
+                target = leader
             has_track, seen = tracks(sysid, target), sees(sysid, target)
             nxt = follow_next(role, has_track, seen)
             if nxt is Role.SEARCHING and role is Role.FOLLOWER:

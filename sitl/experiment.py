@@ -64,10 +64,20 @@ class TrialSpec:
     variant: Variant = field(default_factory=Variant)
     # --tlog: write the ground station's <name>.tlog and the simulator's <name>.truth.csv here
     record_dir: str | None = None
+    # who turns the old leader at a switch (config.HANDOVERS): "auto", the ground station from
+    # the swarm layout (the third blimp keeps following the old leader); "operator", the
+    # paper's: the pilot yaws it by hand and the third blimp searches (condition "manual")
+    handover: str = "auto"
+
+    @property
+    def condition(self) -> str:
+        if not self.switch:
+            return "noswitch"
+        return "switch" if self.handover == "auto" else "manual"
 
     @property
     def name(self) -> str:
-        return f"{'switch' if self.switch else 'noswitch'}_{self.seed}"
+        return f"{self.condition}_{self.seed}"
 
 
 # ---- course and initial formation --------------------------------------------------------------
@@ -232,6 +242,7 @@ class TrialResult:
 
     def summary(self) -> dict:
         return {"name": self.spec.name, "seed": self.spec.seed, "switch": self.spec.switch,
+                "condition": self.spec.condition,
                 "variant": asdict(self.spec.variant), **self.metrics,
                 "collisions": self.collisions, "wall_s": round(self.wall_s, 3),
                 "waypoints_ne": self.course.waypoints_ne, "start_ne": self.course.start_ne}
@@ -286,6 +297,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     c = course(v)
     start_pos, start_yaw = initial_formation(c, v.followers, _formation_rng(spec.seed))
     cfg = _config(v)
+    cfg = replace(cfg, formation=replace(cfg.formation, handover=spec.handover,
+                                         handover_keep_tracks=spec.handover == "auto"))
     pilot = make_pilot(c, spec.switch, v)
     with _world(spec, start_pos, start_yaw) as world:
         tlog, truth = _recorders(spec, world)
@@ -294,6 +307,9 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         # diagnostic: the operator's view has it, the control path does not)
         session.samplers.append(lambda now, poses: yaws.append(
             [poses[k].yaw_rad for k in cfg.order]))
+        yawing: list[tuple[float, bool]] = []   # per sample: (t, the pilot's yaw stick is on)
+        session.samplers.append(lambda now, poses: yawing.append(
+            (now, abs(session.pipeline.last_command.yaw) > OPERATOR_STICK)))
         if truth is not None:          # a recorded trial: the ground truth at every sample
             session.samplers.append(lambda now, poses: truth.poses(world.time_us))
         try:
@@ -317,6 +333,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         collisions = sum(1 for e in world.collisions if str(e.other).startswith("blimp")) // 2
         contact_s = world.room.contact_s(world.time_us)
         swarm_log = session.pipeline.swarm.log_lines()
+        events = list(session.pipeline.events)
     order = cfg.order
     traj = trajectory_from_samples(samples, order)
     m = metrics.evaluate(traj, c.waypoints_ne, cfg.formation.d_setpoint_m,
@@ -340,8 +357,72 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     # contacts (docs/experiment.md "Contacts"): time two hulls touched, and the closest approach
     md["contact_s"] = contact_s
     md["min_centre_distance_m"] = min_centre_distance_m(heights, traj.pos_m)
+    md["switch_timeline"] = switch_timeline(events, traj, yawing)
     return TrialResult(spec, md, c, order, cols, swarm_log, collisions,
                        time.perf_counter() - wall0)
+
+
+OPERATOR_STICK = 0.05    # a yaw stick beyond this is the operator yawing (workload)
+
+
+def switch_timeline(events, traj: metrics.Trajectory,
+                    yawing: list[tuple[float, bool]]) -> list[dict]:
+    """One entry per switch request (the swarm's typed events): when it was asked for, when it
+    happened (the tick of mutual visibility: switched_s - requested_s), or when it was given
+    up; when every blimp that does not lead held a valid track of whom it follows from then on
+    (all_valid_s); and the operator's workload: the seconds the yaw stick was on while it was
+    pending (operator_yaw_s). Times are session seconds; None where it did not happen."""
+    from groundstation.events import SwitchCancelled, Switched, SwitchRequested
+
+    out: list[dict] = []
+    open_: dict | None = None
+    for e in events:
+        if isinstance(e, SwitchRequested):
+            if open_ is None or open_["new_leader"] != e.new_leader:
+                open_ = {"requested_s": e.t_s, "new_leader": e.new_leader, "source": e.source,
+                         "switched_s": None, "given_up_s": None, "all_valid_s": None}
+                out.append(open_)
+        elif isinstance(e, Switched) and open_ is not None and e.new_leader == open_["new_leader"]:
+            open_["switched_s"], open_ = e.t_s, None
+        elif isinstance(e, SwitchCancelled) and open_ is not None:
+            open_["given_up_s"], open_ = e.t_s, None
+    t = traj.t_s
+    valid = np.all(traj.valid | (traj.follows == 0), axis=1)
+    for entry in out:
+        end = entry["switched_s"] if entry["switched_s"] is not None else entry["given_up_s"]
+        end = end if end is not None else math.inf
+        step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        entry["operator_yaw_s"] = round(step * sum(
+            1 for ts, on in yawing if on and entry["requested_s"] <= ts < end), 3)
+        if entry["switched_s"] is not None:
+            k = int(np.searchsorted(t, entry["switched_s"] - 1e-9))
+            ok = np.nonzero(valid[k:])[0]
+            entry["all_valid_s"] = float(t[k + ok[0]]) if ok.size else None
+    return out
+
+
+def switch_phases(rows: list[dict]) -> dict:
+    """Median and 95th percentile over the switches of a condition's trials: request ->
+    switched (mutual visibility), switched -> every non-leader valid, request -> every
+    non-leader valid, the operator's yaw seconds; how many requests were given up."""
+    entries = [e for r in rows for e in r.get("switch_timeline", [])]
+
+    def stat(values):
+        v = [x for x in values if x is not None]
+        return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
+                "n": len(v)} if v else None
+
+    done = [e for e in entries if e["switched_s"] is not None]
+    return {
+        "requests": len(entries),
+        "given_up": sum(1 for e in entries if e["given_up_s"] is not None),
+        "request_to_switch_s": stat(e["switched_s"] - e["requested_s"] for e in done),
+        "switch_to_all_valid_s": stat(None if e["all_valid_s"] is None
+                                      else e["all_valid_s"] - e["switched_s"] for e in done),
+        "request_to_all_valid_s": stat(None if e["all_valid_s"] is None
+                                       else e["all_valid_s"] - e["requested_s"] for e in done),
+        "operator_yaw_s": stat(e["operator_yaw_s"] for e in entries),
+    }
 
 
 def min_centre_distance_m(heights_m: np.ndarray, pos_ne_m: np.ndarray) -> float:
@@ -485,10 +566,22 @@ def _indexed(job):
     return k, fn(spec)
 
 
+# --switch: which conditions; "manual" is the paper's handover (the pilot yaws the old leader)
+CONDITIONS = {"on": ("switch",), "off": ("noswitch",), "both": ("switch", "noswitch"),
+              "manual": ("manual",), "all": ("switch", "manual", "noswitch")}
+
+
+def condition_of(row: dict) -> str:
+    """A trial summary's condition (campaigns recorded before "manual" have only "switch")."""
+    return row.get("condition", "switch" if row["switch"] else "noswitch")
+
+
 def specs_for(trials: int, seed: int, switch: str, variant: Variant) -> list[TrialSpec]:
     """The same seeds for every condition (paired trials)."""
-    conds = {"on": (True,), "off": (False,), "both": (True, False)}[switch]
-    return [TrialSpec(seed + k, sw, variant) for sw in conds for k in range(trials)]
+    conds = CONDITIONS[switch]
+    return [TrialSpec(seed + k, c != "noswitch", variant,
+                      handover="operator" if c == "manual" else "auto")
+            for c in conds for k in range(trials)]
 
 
 # ---- summaries and outputs ----------------------------------------------------------------------
@@ -503,8 +596,9 @@ def condition_summary(results: list) -> dict:
     other means with 95% t intervals. Takes TrialResults or their summary dicts."""
     rows = [_row(r) for r in results]
     out = {}
-    for sw in (True, False):
-        rs = [r for r in rows if r["switch"] == sw]
+    for cond in ("switch", "manual", "noswitch"):
+        rs = [r for r in rows if condition_of(r) == cond]
+        sw = cond != "noswitch"
         if not rs:
             continue
         k = sum(1 for r in rs if r["completed"])
@@ -525,7 +619,9 @@ def condition_summary(results: list) -> dict:
             if vals:
                 m, a, b = metrics.mean_interval(vals)
                 row[key] = {"mean": m, "ci95": [a, b]}
-        out["switch" if sw else "noswitch"] = row
+        if sw and any("switch_timeline" in r for r in rs):
+            row["switch_phases"] = switch_phases(rs)
+        out[cond] = row
     return out
 
 
@@ -533,8 +629,8 @@ def paired_summary(results: list) -> dict | None:
     """Same seeds in both conditions: how many seeds only one condition completed, and the
     mean paired difference of area RMSE (switch - no switch) with its 95% t interval."""
     rows = [_row(r) for r in results]
-    on = {r["seed"]: r for r in rows if r["switch"]}
-    off = {r["seed"]: r for r in rows if not r["switch"]}
+    on = {r["seed"]: r for r in rows if condition_of(r) == "switch"}
+    off = {r["seed"]: r for r in rows if condition_of(r) == "noswitch"}
     seeds = sorted(set(on) & set(off))
     if not seeds:
         return None
@@ -554,9 +650,9 @@ def merge(dirs: list, out: Path | None = None) -> dict:
     out is given."""
     rows = {}
     for d in dirs:
-        for f in sorted(Path(d).glob("*switch_*.json")):
+        for f in sorted([*Path(d).glob("*switch_*.json"), *Path(d).glob("manual_*.json")]):
             r = json.loads(f.read_text())
-            rows[(r["switch"], r["seed"])] = r
+            rows[(condition_of(r), r["seed"])] = r
     rs = list(rows.values())
     summ = {"conditions": condition_summary(rs), "paired": paired_summary(rs),
             "variant": rs[0]["variant"] if rs else None, "sources": [str(d) for d in dirs]}
@@ -592,6 +688,19 @@ def table(results: list[TrialResult], max_rows: int = 30) -> str:
                      f"{row['average_area_m2']['mean']:>10.2f}{row['blind_s']['mean']:>9.1f}"
                      f"{row['contact_starts']['median']:>16.1f}, "
                      f"{row['contact_starts']['p95']:.1f}")
+    for name, row in summ.items():
+        ph = row.get("switch_phases")
+        if not ph or not ph["requests"]:
+            continue
+        parts = []
+        for key, label in (("request_to_switch_s", "request -> switched"),
+                           ("switch_to_all_valid_s", "switched -> all valid"),
+                           ("request_to_all_valid_s", "request -> all valid"),
+                           ("operator_yaw_s", "operator yaw")):
+            if ph[key]:
+                parts.append(f"{label} {ph[key]['median']:.1f} / {ph[key]['p95']:.1f} s")
+        lines.append(f"{name} switches (median / p95): " + ", ".join(parts)
+                     + f"; {ph['given_up']} of {ph['requests']} requests given up")
     pair = paired_summary(results)
     if pair:
         d = pair["area_rmse_diff_m2"]
@@ -602,7 +711,7 @@ def table(results: list[TrialResult], max_rows: int = 30) -> str:
     return "\n".join(lines)
 
 
-SUMMARY_FIELDS = ("name", "seed", "switch", "completed", "why_not", "average_area_m2",
+SUMMARY_FIELDS = ("name", "seed", "switch", "condition", "completed", "why_not", "average_area_m2",
                   "reference_area_m2", "area_rmse_m2", "area_std_m2", "distance_error_rms_m",
                   "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
                   "switches", "end_goal_distance_m", "acquired_s", "peak_bearing_deg",
@@ -717,14 +826,14 @@ def write_outputs(results: list[TrialResult], out: Path, plots: int = 3) -> None
                         "goal_radius_m": metrics.GOAL_RADIUS_M,
                         "before_turn_s": metrics.BEFORE_TURN_S}},
         indent=2, default=float) + "\n")
-    plotted = {True: 0, False: 0}
+    plotted = {"switch": 0, "manual": 0, "noswitch": 0}
     for r in results:
         (out / f"{r.spec.name}.json").write_text(json.dumps(
             {**r.summary(), "swarm_log": r.swarm_log}, indent=2, default=float) + "\n")
         write_samples_csv(r, out / f"{r.spec.name}.csv")
-        if plots < 0 or plotted[r.spec.switch] < plots:
+        if plots < 0 or plotted[r.spec.condition] < plots:
             plot_trial(r, out / f"{r.spec.name}.png")
-            plotted[r.spec.switch] += 1
+            plotted[r.spec.condition] += 1
 
 
 # ---- command line -------------------------------------------------------------------------------
@@ -732,7 +841,9 @@ def write_outputs(results: list[TrialResult], out: Path, plots: int = 3) -> None
 def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
     ap.add_argument("--trials", type=int, default=20, help="trials per condition")
-    ap.add_argument("--switch", choices=("on", "off", "both"), default="both")
+    ap.add_argument("--switch", choices=tuple(CONDITIONS), default="both",
+                    help="conditions: on (switching, automatic handover), off (none), both, "
+                         "manual (the paper's handover: the pilot yaws the old leader), all")
     ap.add_argument("--seed", type=int, default=1, help="first seed (trial k uses seed + k)")
     ap.add_argument("--out", default="build/experiment", help="output folder")
     ap.add_argument("--jobs", type=int, default=0, help="local processes (default: every core)")

@@ -91,6 +91,14 @@ def test_paired_specs_use_the_same_seeds():
     assert [s.switch for s in ex.specs_for(2, 0, "off", ex.Variant())] == [False, False]
 
 
+def test_the_manual_condition_is_the_papers_handover_on_the_same_seeds():
+    specs = ex.specs_for(2, 5, "all", ex.Variant())
+    assert [s.name for s in specs] == ["switch_5", "switch_6", "manual_5", "manual_6",
+                                       "noswitch_5", "noswitch_6"]
+    assert [(s.switch, s.handover) for s in specs if s.condition == "manual"] == \
+        [(True, "operator")] * 2
+
+
 def test_progress_bar_counts_to_the_total():
     out = io.StringIO()
     bar = ex.Progress(2, stream=out)
@@ -128,7 +136,7 @@ def test_outputs_table_and_csv_round_trip(tmp_path):
     results = ex.run_many(_specs(), ex.synthetic_trial, jobs=1, progress=False)
     ex.write_outputs(results, tmp_path, plots=1)
     rows = (tmp_path / "trials.csv").read_text().splitlines()
-    assert rows[0].startswith("name,seed,switch,completed") and len(rows) == 1 + 6
+    assert rows[0].startswith("name,seed,switch,condition,completed") and len(rows) == 1 + 6
     summary = json.loads((tmp_path / "summary.json").read_text())
     k = sum(r.metrics["completed"] for r in results if r.spec.switch)
     assert summary["conditions"]["switch"]["completed"] == k

@@ -86,8 +86,43 @@ def test_trials_fly_the_course_with_and_without_the_switch():
     assert all(r.metrics["switches"] >= 1 for r in _by(results, True))
     assert all(r.metrics["switches"] == 0 for r in _by(results, False))
     for r in _by(results, True):
+        # right turn at waypoint j: the follower on the leader's right when it was asked for
+        # (the paper's i+2 where the followers fly the paper's triangle)
         first_new = next(int(x) for x in r.columns["leader"] if int(x) != 1)
-        assert first_new == 3     # right turn at waypoint j: blimp i+2
+        asked = r.metrics["switch_timeline"][0]["requested_s"]
+        k = int(np.searchsorted(r.columns["t_s"], asked))
+        pos, yaw = r.columns["pos_m"][k], r.columns["yaw_rad"][k][0]
+        right = {s: -math.sin(yaw) * (pos[i][0] - pos[0][0]) + math.cos(yaw) * (pos[i][1]
+                                                                           - pos[0][1])
+                 for i, s in enumerate(r.order) if s != 1}
+        assert first_new == max(right, key=right.get)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
+def test_the_automatic_handover_turns_the_old_leader_and_keeps_the_third_on_a_track():
+    """The switch condition (handover "auto"): the ground station turns the old leader (the
+    pilot's yaw stick stays off while a switch is pending), and the third blimp keeps a valid
+    track through the switch (it follows the old leader), so every non-leader is valid at the
+    switch. The paper's handover (condition "manual", one seed) has the pilot yawing and the
+    third blimp searching: the same checks fail there."""
+    from sitl import experiment as ex
+
+    for r in _by(_results("default"), True):
+        done = [e for e in r.metrics["switch_timeline"] if e["switched_s"] is not None]
+        assert done
+        # the pilot's stick decays for a few steps after its request (its slew rate); where
+        # the layout cannot place the new leader the pilot yaws by hand (seed 1's first switch,
+        # 5.0 s): at least one switch of every trial is the ground station's alone
+        assert min(e["operator_yaw_s"] for e in done) <= 0.2
+        for e in done:
+            assert e["switched_s"] - e["requested_s"] < 6.0
+            assert e["all_valid_s"] is not None and e["all_valid_s"] - e["switched_s"] < 0.5
+    (manual,) = ex.run_many(ex.specs_for(1, 1, "manual", ex.Variant()), jobs=1, progress=False)
+    first = manual.metrics["switch_timeline"][0]
+    assert manual.spec.name == "manual_1"
+    assert first["operator_yaw_s"] > 0.5
+    assert first["all_valid_s"] is None or first["all_valid_s"] - first["switched_s"] > 0.5
 
 
 CASES = [(c, k) for c in COURSES for k in ("completion", "area_rmse")]

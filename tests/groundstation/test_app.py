@@ -111,8 +111,14 @@ def test_followers_get_bearing_slots(what, slot, followers, expected):
     assert {s: pipe.slot_bearing(s, 1) for s in followers} == pytest.approx(expected)
 
 
-def test_pipeline_switch_with_mutual_visibility():
-    cfg = sitl_config(3)
+@pytest.mark.parametrize("keep,third", [
+    # the default: blimp 3 holds a track of the old leader and keeps following it
+    (True, (Role.FOLLOWER, 1)),
+    # the paper's: it searches for the new leader
+    (False, (Role.SEARCHING, 2)),
+])
+def test_pipeline_switch_with_mutual_visibility(keep, third):
+    cfg = sitl_config(3, formation=Formation(handover_keep_tracks=keep))
     pipe = Pipeline(cfg)
     t = 0.0
     for k in range(10):
@@ -126,7 +132,7 @@ def test_pipeline_switch_with_mutual_visibility():
         pipe.step(t, OperatorOutput(OperatorCommand(), leader_request=2 if k == 5 else 0))
     assert pipe.swarm.leader == 2
     assert (pipe.swarm.role(1), pipe.swarm.follows(1)) == (Role.FOLLOWER, 2)
-    assert (pipe.swarm.role(3), pipe.swarm.follows(3)) == (Role.SEARCHING, 2)
+    assert (pipe.swarm.role(3), pipe.swarm.follows(3)) == third
 
 
 BAD_INPUTS = [

@@ -98,6 +98,13 @@ ERROR_CASES = [
      "formation.shape", ""),
     # a TOML syntax error keeps the parser's line
     ("syntax", ("sysid = 1", "sysid = = 1"), 11, "<syntax>", ""),
+    # a handover nobody implements, a flag that is not a boolean, a zero timeout
+    ("unknown_handover", ("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\nhandover = "pilot"'), 6,
+     "formation.handover", "auto, operator"),
+    ("keep_not_bool", ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nhandover_keep_tracks = 1"),
+     6, "formation.handover_keep_tracks", "true or false"),
+    ("zero_timeout", ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nswitch_timeout_s = 0"), 6,
+     "formation.switch_timeout_s", "> 0"),
 ]
 
 
@@ -118,6 +125,15 @@ def test_a_shape_is_read_and_the_default_is_the_triangle():
     assert parse_swarm(GOOD, "swarm.toml").formation.shape == "triangle"
     text = GOOD.replace("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\nshape = "wedge"')
     assert parse_swarm(text, "swarm.toml").formation.shape == "wedge"
+
+
+def test_the_handover_is_read_and_the_default_is_automatic():
+    f = parse_swarm(GOOD, "swarm.toml").formation
+    assert (f.handover, f.handover_keep_tracks, f.switch_timeout_s) == ("auto", True, 10.0)
+    text = GOOD.replace("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\nhandover = "operator"\n'
+                        'handover_keep_tracks = false\nswitch_timeout_s = 6.5')
+    f = parse_swarm(text, "swarm.toml").formation
+    assert (f.handover, f.handover_keep_tracks, f.switch_timeout_s) == ("operator", False, 6.5)
 
 
 def test_missing_file_names_it(tmp_path):

@@ -230,3 +230,62 @@ def test_a_controller_exception_is_never_a_silent_hold(strict):
     alerts = [a for a in pipe.alerts(t) if a.kind is AlertKind.CONTROLLER_ERROR]
     assert [a.sysid for a in alerts] == [2] and "TypeError" in alerts[0].text
     assert sps[1].mode is SetpointMode.OPERATOR and math.isfinite(sps[1].force_x_n)
+
+
+# -- the handover and the directed search (docs/groundstation.md "The handover") -------------
+
+def test_sight_line_is_range_and_bearing_from_the_camera():
+    # the observer 1 m to the leader's right, facing the leader's right (+90 deg); the target
+    # 2 m ahead of the leader: seen 1 m ahead of the camera's centre line ... to its left
+    own, tgt = estimate(2, 0.0, 1.0, heading=math.pi / 2), estimate(3, 2.0, 0.0)
+    rng, bearing = formation.sight_line(own, tgt, 0.4)
+    # in own's frame: ahead = y_leader - 1 = -1, right = -(x) ... (dx, dy) = (-1 - 0.4, -2)
+    assert rng == pytest.approx(math.hypot(1.4, 2.0))
+    assert bearing == pytest.approx(math.atan2(-2.0, -1.4))
+    # unplaced, or placed too loosely: no line
+    loose = BlimpEstimate(3, 2.0, 0.0, 0.0, 1.2, np.eye(3), 1.0, True, False, 1.0, 1.0)
+    assert formation.sight_line(own, loose, 0.4) is None
+    assert formation.sight_line(None, tgt, 0.4) is None
+
+
+@pytest.mark.parametrize("bearing,rate,expect", [
+    (-2.8, 0.0, -1.0),        # behind on the left: full stick left (the short way)
+    (2.8, 0.0, 1.0),          # behind on the right: full stick right
+    (0.2, 0.0, 0.5),          # near: proportional
+    (0.2, 1.0, 0.5 - 0.8),    # turning fast toward it: damped, it brakes
+])
+def test_handover_yaw_turns_the_short_way_and_brakes(bearing, rate, expect):
+    assert formation.handover_yaw(F, (2.0, bearing), rate) == pytest.approx(expect)
+    assert formation.handover_yaw(F, None, rate) is None
+
+
+def search_step(state, t, predicted, tr=None):
+    inp = replace(inputs(following=False, tr=tr, target_height=None), predicted=predicted)
+    return formation.step(state, G, F, 2, inp, t)
+
+
+def test_directed_search_turns_toward_the_layout_then_scans():
+    s = formation.SlotState()
+    s, sp = search_step(s, 0.0, (2.0, -2.0))          # placed behind on the left
+    assert sp.torque_z_nm < 0                        # (the default scan turns right)
+    s, sp = search_step(s, F.search_directed_s - 0.1, (2.0, -2.0))
+    assert sp.torque_z_nm < 0
+    # nothing found in the window: the scan, whatever the layout says
+    s, sp = search_step(s, F.search_directed_s + 0.1, (2.0, -2.0))
+    assert sp.torque_z_nm > 0
+
+
+def test_directed_search_backs_away_from_a_target_too_near_to_see():
+    _, sp = search_step(formation.SlotState(), 0.0, (0.6, 0.1))
+    assert sp.force_x_n < 0 and sp.torque_z_nm == 0.0
+    _, sp = search_step(formation.SlotState(), 0.0, (0.6, 1.2))   # near but aside: turns
+    assert sp.torque_z_nm > 0 and sp.force_x_n == 0.0
+
+
+def test_a_target_seen_a_moment_ago_is_searched_where_it_left_the_view():
+    s = formation.SlotState()
+    s, _ = search_step(s, 0.0, None, tr=track(bearing=0.5))      # seen on the right
+    s, sp = search_step(s, 1.0, (2.0, -2.0))                     # the layout says left
+    assert sp.torque_z_nm > 0
+    s, sp = search_step(s, 1.0 + F.search_recent_s + 0.1, (2.0, -2.0))
+    assert sp.torque_z_nm < 0

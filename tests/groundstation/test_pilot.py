@@ -86,3 +86,32 @@ def test_pilot_yaws_the_leader_while_it_cannot_see_the_new_one():
     for k in range(20):
         out = pilot.poll(view(k * 0.05, me, poses={3: other}, alerts=(error,), pending=3))
     assert out.command.forward == 0.0 and out.command.yaw < -0.5  # rotating left, toward it
+
+
+def test_the_turn_side_blimp_is_asked_for_from_what_the_pilot_sees():
+    # blimp 2 flies on the right and blimp 3 on the left (not the paper's i+1 left, i+2 right):
+    # at a right turn the pilot asks for the one on the right, blimp 2
+    pilot = ScriptedPilot([(5.0, 0.0), (5.0, 5.0)], switch_at=(0,),
+                          params=PilotParams(reaction_delay_s=0.0))
+    poses = {2: Pose(3.0, 0.4, 1.2, 0.0), 3: Pose(3.0, -0.4, 1.2, 0.0)}
+    v = OperatorView(0.0, ORDER, 1, {1: Pose(4.8, 0.0, 1.2, 0.0), **poses}, (), 0,
+                     follows={1: 0, 2: 1, 3: 1})
+    assert pilot.poll(v).leader_request == 2
+
+
+@pytest.mark.parametrize("turning,yaws_by_hand", [(True, False), (False, True)])
+def test_with_the_automatic_handover_the_pilot_leaves_the_yaw_to_the_ground_station(
+        turning, yaws_by_hand):
+    """While the ground station turns the old leader the pilot holds its sticks; where it
+    cannot (the layout does not place the new leader) the pilot yaws by hand, the paper's
+    way."""
+    pilot = ScriptedPilot([(10.0, 0.0)], params=PilotParams(reaction_delay_s=0.0))
+    error = Alert(AlertKind.LEADER_SELECTION, 1, "blimp 1 cannot see blimp 3: ...", 0.0)
+    me, other = Pose(0.0, 0.0, 1.2, 0.0), Pose(0.0, -3.0, 1.2, 0.0)
+    for k in range(20):
+        out = pilot.poll(OperatorView(k * 0.05, ORDER, 1, {1: me, 3: other}, (error,), 3,
+                                      auto_handover=True, handover_turning=turning))
+    assert out.command.forward == 0.0
+    assert (out.command.yaw < -0.5) is yaws_by_hand
+    if not yaws_by_hand:
+        assert out.command.yaw == 0.0

@@ -13,6 +13,7 @@ from groundstation.events import (
     AlertCleared,
     AlertRaised,
     Rebooted,
+    Regrouped,
     SearchEnded,
     SearchStarted,
     SwitchCancelled,
@@ -28,6 +29,7 @@ from groundstation.swarm import (
     Swarm,
     SwitchAssistant,
     side_of,
+    turn_choice,
     turn_rule,
 )
 
@@ -276,3 +278,93 @@ def test_the_log_is_the_rendering_of_the_events():
     assert s.log_lines()[-3:] == ["1.00 switch to 2 asked (assistant)",
                                   "1.25 leader 1 -> 2 (epoch 1)",
                                   "2.50 blimp 3 sees blimp 2: following"]
+
+
+# -- the handover (docs/groundstation.md "The handover") -------------------------------------
+
+def test_a_pending_switch_times_out_and_the_old_leader_keeps_the_lead():
+    s = Swarm(ORDER, 1, search_timeout_s=5.0, switch_timeout_s=10.0)
+    s.tick(0.0, sees_from(ALL))
+    blind = ALL - {(1, 3)}
+    s.request_switch(3, 1.0)
+    s.request_switch(3, 5.0)               # asked again: the clock does not restart
+    assert s.tick(10.9, sees_from(blind)) == "error_leader_blind"
+    assert s.tick(11.0, sees_from(blind)) == "time_out"
+    assert s.leader == 1 and s.pending == 0 and s.s.phase is Phase.STEADY
+    (alert,) = s.alerts()
+    assert alert.kind is AlertKind.SWITCH_TIMED_OUT and alert.sysid == 3
+    assert "given up after 10 s" in alert.text and "blimp 1 keeps the lead" in alert.text
+    assert any(isinstance(e, SwitchCancelled) for e in s.events)
+    # a later request clears it, and can switch
+    s.request_switch(3, 12.0)
+    assert [a.kind for a in s.alerts()] == []
+    assert s.tick(12.1, sees_from(ALL)) == "switch" and s.leader == 3
+
+
+def test_without_a_timeout_a_pending_switch_waits():
+    s = steady()
+    s.request_switch(3, 1.0)
+    assert s.tick(1000.0, sees_from(ALL - {(1, 3)})) == "error_leader_blind"
+    assert s.pending == 3
+
+
+def keeping() -> Swarm:
+    s = Swarm(ORDER, 1, search_timeout_s=5.0, keep_tracks=True)
+    s.tick(0.0, sees_from(ALL))
+    return s
+
+
+def test_keep_tracks_the_third_blimp_follows_the_old_leader_instead_of_searching():
+    s = keeping()
+    s.request_switch(2, 1.0)
+    no_32 = ALL - {(3, 2)}
+    assert s.tick(1.1, sees_from(no_32)) == "switch"
+    assert roles(s) == {1: ("FOLLOWER", 2), 2: ("LEADER", 0), 3: ("FOLLOWER", 1)}
+    assert s.role_message(0)["follows"][:3] == [2, 0, 1]
+    # it re-joins the leader once it holds a track of it, and says so
+    s.tick(1.5, sees_from(ALL))
+    assert roles(s)[3] == ("FOLLOWER", 2)
+    (ev,) = [e for e in s.events if isinstance(e, Regrouped)]
+    assert (ev.blimp, ev.was_following, ev.target) == (3, 1, 2)
+
+
+def test_keep_tracks_needs_a_valid_track_else_the_third_blimp_searches():
+    s = keeping()
+    s.request_switch(2, 1.0)
+    both_blind = ALL - {(3, 2), (3, 1)}
+    s.tick(1.1, sees_from(both_blind))
+    assert roles(s)[3] == ("SEARCHING", 2)
+
+
+def test_keep_tracks_joins_only_where_joins_allows():
+    s = keeping()
+    s.request_switch(2, 1.0)
+    no_32 = ALL - {(3, 2)}
+    s.tick(1.1, sees_from(no_32))
+    s.tick(1.5, sees_from(ALL), joins=lambda o, t: False)   # e.g. the leader too near
+    assert roles(s)[3] == ("FOLLOWER", 1)
+    s.tick(1.6, sees_from(ALL), joins=lambda o, t: True)
+    assert roles(s)[3] == ("FOLLOWER", 2)
+
+
+def test_keep_tracks_a_rebooted_leader_is_not_followed():
+    s = keeping()
+    s.rejoin(1, 2.0, sees_from(ALL))          # the leader rebooted: the lead passes to 2
+    assert s.leader == 2
+    assert roles(s)[3] == ("SEARCHING", 2)      # not left following the rebooted blimp
+
+
+@pytest.mark.parametrize("follows,lateral,side,new", [
+    # the paper's triangle (2 on the left, 3 on the right): the paper's rule
+    ({2: 1, 3: 1}, {2: -0.4, 3: 0.4}, Side.RIGHT, 3),
+    ({2: 1, 3: 1}, {2: -0.4, 3: 0.4}, Side.LEFT, 2),
+    # the followers took the other sides: the one on the turn side
+    ({2: 1, 3: 1}, {2: 0.4, 3: -0.4}, Side.RIGHT, 2),
+    # nothing known of the places: the paper's rule
+    ({2: 1, 3: 1}, None, Side.RIGHT, 3),
+    # blimp 3 follows blimp 2 (a tree): only 2 can see the leader, so only 2 can take over
+    ({2: 1, 3: 2}, {2: -0.4, 3: 0.4}, Side.RIGHT, 2),
+    ({2: 1, 3: 2}, None, Side.RIGHT, 2),
+])
+def test_turn_choice(follows, lateral, side, new):
+    assert turn_choice(ORDER, 1, side, follows, lateral) == new

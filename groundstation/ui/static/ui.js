@@ -146,7 +146,10 @@ function setHtml(t, key, el, html) {
 }
 
 function roleText(b) {
-  if (b.role === "leader") return b.look_round ? "LEADER (look-round)" : "LEADER";
+  if (b.role === "leader") {
+    if (b.slot_mode === "handover") return "LEADER (turning to hand over)";
+    return b.look_round ? "LEADER (look-round)" : "LEADER";
+  }
   if (b.role === "follower") {
     const how = { slot: "at its slot", separating: "keeping apart", fallback: "distance/bearing only" }[b.slot_mode];
     return `follows ${b.follows}` + (how ? ` (${how})` : "");
