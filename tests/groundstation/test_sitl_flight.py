@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from groundstation.config import sitl_config
+from groundstation.config import Formation, sitl_config
 from groundstation.swarm import Role
 from tests.conftest import sitl_missing
 
@@ -82,23 +82,35 @@ def test_two_followers_keep_the_leader_in_sight_the_whole_time(racetrack):
 
 @pytest.mark.slow
 @pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
-def test_leader_switch_at_a_sharp_turn_in_closed_loop():
-    """The paper's switch, flown: at waypoint j the next one is 90 deg to the right, so the
-    pilot asks for blimp i+2 (3); the leader cannot see blimp 3 (it is behind): the error
-    stands while the pilot yaws the leader; then the switch; blimp 1 follows 3 at once, blimp 2
-    searches for 3 and follows it."""
+@pytest.mark.parametrize("handover", ["operator", "auto"])
+def test_leader_switch_at_a_sharp_turn_in_closed_loop(handover):
+    """The paper's switch, flown ("operator"): at waypoint j the next one is 90 deg to the
+    right, so the pilot asks for blimp i+2 (3, on the right); the leader cannot see blimp 3 (it
+    is behind): the error stands while the pilot yaws the leader; then the switch; blimp 1
+    follows 3 at once, blimp 2 searches for 3 and follows it. With the automatic handover the
+    ground station turns the leader (the pilot's yaw stick stays off while the switch is
+    pending) and blimp 2 keeps following blimp 1 through the switch, never searching."""
     from groundstation.pilot import PilotParams, ScriptedPilot
     from groundstation.swarm import AlertKind
     from sitl.lockstep import LockstepSession
     from sitl.world import World
 
-    cfg = sitl_config(3, tinted=True)
+    auto = handover == "auto"
+    cfg = sitl_config(3, tinted=True, formation=Formation(handover=handover,
+                                                          handover_keep_tracks=auto))
+    # the automatic handover needs the layout to place the new leader: the pilot holds for
+    # the start-up look-round first (without it the layout never places blimp 3, nothing
+    # turns the leader and the pilot yaws it by hand, the paper's way)
     pilot = ScriptedPilot([(9.5, 4.0), (9.5, 6.5), (5.0, 6.5)], switch_at=(0,),
-                          params=PilotParams(cruise=0.35))
+                          params=PilotParams(cruise=0.35, start_hold_s=12.0 if auto else 0.0))
     with World(3, seed=1, scenario="triangle", livery="tinted") as world:
         session = LockstepSession(world, cfg, pilot)
-        errors = []
-        for _ in range(40):
+        errors, yaw_while_pending, turned = [], [], []
+        session.samplers.append(lambda now, poses: (
+            yaw_while_pending.append(abs(session.pipeline.last_command.yaw))
+            if session.pipeline.swarm.pending else None,
+            turned.append(session.pipeline.handover_turning)))
+        for _ in range(64 if auto else 40):
             session.run(0.5)
             errors += [a.text for a in session.pipeline.swarm.alerts()
                        if a.kind is AlertKind.LEADER_SELECTION]
@@ -111,10 +123,19 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop():
     assert session.pipeline.swarm.alerts() == []          # the error cleared itself
     assert after[0].roles[1] == Role.FOLLOWER and after[0].follows[1] == 3
     roles_of_2 = [s.roles[2] for s in after]
-    assert Role.SEARCHING in roles_of_2                   # the blimp not involved scans...
-    assert roles_of_2[-1] == Role.FOLLOWER                # ...until it follows the new leader
+    assert roles_of_2[-1] == Role.FOLLOWER
     end = samples[-1]
-    assert end.follows == {1: 3, 2: 3, 3: 0} and all(end.valid.values())
+    assert all(end.valid.values())
+    if auto:
+        assert any(turned)                                # the ground station turned it
+        # the pilot's stick decays at its slew rate after the request, then stays off
+        assert yaw_while_pending and max(yaw_while_pending[10:]) == 0.0
+        assert Role.SEARCHING not in roles_of_2           # blimp 2 never searched
+        assert after[0].follows[2] == 1 and end.follows[1] == 3
+    else:
+        assert not any(turned) and max(yaw_while_pending) > 0.5   # the pilot yawed it
+        assert Role.SEARCHING in roles_of_2                # the blimp not involved scans...
+        assert end.follows == {1: 3, 2: 3, 3: 0}           # ...until it follows the new leader
 
 
 @pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
