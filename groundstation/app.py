@@ -670,7 +670,9 @@ class EstimateRecorder:
         for s in pipeline.cfg.order:
             mode = pipeline.status[s].slot_mode
             names = self._layout_names(s)
-            if mode and names is not None:
+            # a follower's mode only: the leader's "handover" (the automatic turn) has no
+            # record yet (docs/mavlink-tools.md)
+            if mode in FORMATION_MODE_CODE and names is not None:
                 out.append(self._pack(i32(ms, names[4], FORMATION_MODE_CODE[mode])))
         return out
 

@@ -108,8 +108,13 @@ def test_tlog_fallback_time_is_what_the_records_say(trial, dialect):
         assert f["formation_s"] == pytest.approx(0.05 * steps, abs=0.002 * steps)
         assert f["fallback_s"] == pytest.approx(0.05 * fallback, abs=0.002 * steps)
         assert f["fallback_share"] == pytest.approx(fallback / steps, abs=0.05)
-        # each follower starts in fallback (nothing placed yet), and the layout places it
-        assert 0.0 < f["fallback_s"] < f["formation_s"]
+        # each follower of the first leader starts in fallback (nothing placed yet), and the
+        # layout places it; the first leader (blimp 1) follows only after a switch, placed by
+        # then (the layout's reference until that switch)
+        if s != "1":
+            assert 0.0 < f["fallback_s"] < f["formation_s"]
+        else:
+            assert f["fallback_s"] < f["formation_s"]
 
 
 def test_the_trial_is_a_real_flight(trial):
