@@ -137,9 +137,11 @@ class Formation:
     search_close_m: float = 1.0
     search_close_bearing_rad: float = 0.5
     # ... for the first search_directed_s of a search, unless the target was in view less than
-    # search_recent_s before (then toward where it was last seen)
+    # search_recent_s before at a bearing beyond search_edge_rad (then toward where it was last
+    # seen: it left the frame on that side)
     search_directed_s: float = 5.0
     search_recent_s: float = 3.0
+    search_edge_rad: float = 0.3
 
 
 @dataclass(frozen=True)

@@ -318,15 +318,17 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
     since = state.search_since_s if state.search_since_s is not None else t_s
     state = replace(state, following=0, search_height_m=height0, search_since_s=since)
     height = inp.target_height_m if inp.target_height_m is not None else height0
-    # Toward where the target was last seen when that was a moment ago (it left the frame on
-    # that side); else, for the first search_directed_s, the directed search: toward where the
-    # layout places it (the short way), backing away where it is straight ahead but too near
-    # to be seen whole; else (no placement, or nothing found in that window: a wrong layout is
-    # not followed for long) the scan toward where it was last seen, or
+    # Toward where the target was last seen when that was a moment ago and near the frame's
+    # edge (it left the frame on that side; one lost near the middle, hidden behind another
+    # blimp, says no side); else, for the first search_directed_s, the directed search: toward
+    # where the layout places it (the short way), backing away where it is straight ahead but
+    # too near to be seen whole; else (no placement, or nothing found in that window: a wrong
+    # layout is not followed for long) the scan toward where it was last seen, or
     # DEFAULT_SEARCH_DIRECTION
     close = False
     direction = state.last_bearing.get(target, DEFAULT_SEARCH_DIRECTION)
-    recent = t_s - state.last_valid_s.get(target, -math.inf) <= formation.search_recent_s
+    recent = (t_s - state.last_valid_s.get(target, -math.inf) <= formation.search_recent_s
+              and abs(direction) >= formation.search_edge_rad)
     if not recent and inp.predicted is not None and t_s - since < formation.search_directed_s:
         rng, direction = inp.predicted
         close = rng < formation.search_close_m and \

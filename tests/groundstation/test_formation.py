@@ -289,3 +289,11 @@ def test_a_target_seen_a_moment_ago_is_searched_where_it_left_the_view():
     assert sp.torque_z_nm > 0
     s, sp = search_step(s, 1.0 + F.search_recent_s + 0.1, (2.0, -2.0))
     assert sp.torque_z_nm < 0
+
+
+def test_a_target_lost_near_the_middle_of_the_frame_is_searched_where_the_layout_says():
+    # hidden behind another blimp near the frame's middle: its last bearing says no side
+    s = formation.SlotState()
+    s, _ = search_step(s, 0.0, None, tr=track(bearing=0.05))
+    s, sp = search_step(s, 1.0, (2.0, -2.0))
+    assert sp.torque_z_nm < 0
