@@ -265,8 +265,6 @@ class Pipeline:
                         lambda o, g: self.can_join(o, g, t_s))
         leader = self.swarm.leader
         tel = self.fresh_telemetry(leader, t_s)
-        self.assistant.update(t_s, self.cfg.order, leader, out.command.yaw,
-                              tel.yaw_rate_rad_s if tel else None)
         self.last_command = out.command
         # the paper's law needs no layout, only an automatic handover
         need = self.cfg.formation.shape != "paper" or (
@@ -274,6 +272,12 @@ class Pipeline:
         self._layout_now = self.layout_at(t_s) if need else None
         self._layout_step_s = t_s if need else None
         self.handover_turning = False
+        est = self._layout_now
+        lateral = ({k: b.y_m for k, b in est.blimps.items() if b.placed}
+                   if est is not None else None)
+        self.assistant.update(t_s, self.cfg.order, leader, out.command.yaw,
+                              tel.yaw_rate_rad_s if tel else None,
+                              self.swarm.following, lateral)
         setpoints = {}
         for sysid in self.cfg.order:
             try:

@@ -496,7 +496,12 @@ class SwitchAssistant:
         self.proposal: Proposal | None = None
 
     def update(self, t_s: float, order: tuple[int, ...], leader: int, yaw_command_fraction: float,
-               leader_yaw_rate_rad_s: float | None = None) -> Proposal | None:
+               leader_yaw_rate_rad_s: float | None = None,
+               follows: dict[int, int] | None = None,
+               lateral_m: dict[int, float] | None = None) -> Proposal | None:
+        """follows and lateral_m (each blimp's place to the leader's right, from the swarm
+        layout) make the proposal turn_choice's: the leader's own follower farthest to the
+        turn side; without them the paper's turn rule."""
         rate = leader_yaw_rate_rad_s if leader_yaw_rate_rad_s is not None else 0.0
         sharp_cmd = abs(yaw_command_fraction) >= self.command_fraction
         sharp_rate = abs(rate) >= self.turn_rate_rad_s
@@ -511,7 +516,7 @@ class SwitchAssistant:
         if (self.proposal is None and t_s - self.sharp_since >= self.hold_s
                 and t_s >= self.quiet_until and len(order) > 1):
             side = Side.RIGHT if sign > 0 else Side.LEFT
-            new = turn_rule(order, leader, side)
+            new = turn_choice(order, leader, side, follows, lateral_m)
             self.proposal = Proposal(new, side, t_s,
                                      f"sharp {side.value} turn: hand the lead to blimp {new}?")
         return self.proposal

@@ -213,6 +213,15 @@ def test_assistant_proposes_on_a_sustained_sharp_turn():
     assert b.update(0.6, ORDER, 2, 0.0, -0.5).new_leader == 3
 
 
+def test_assistant_proposes_the_turn_side_follower_from_the_layout():
+    # blimp 2 flies on the leader's right (the layout's y > 0): a sharp right turn proposes it,
+    # not the paper's i+2
+    a = SwitchAssistant(hold_s=0.5)
+    follows, lateral = {1: 0, 2: 1, 3: 1}, {1: 0.0, 2: 0.4, 3: -0.4}
+    a.update(0.0, ORDER, 1, 0.9, None, follows, lateral)
+    assert a.update(0.6, ORDER, 1, 0.9, None, follows, lateral).new_leader == 2
+
+
 def test_role_message_packs_with_the_dialect(dialect):
     s = steady()
     s.request_switch(2, 1.0)
