@@ -625,7 +625,10 @@ class EstimateRecorder:
       relative to the leader's), NAMED_VALUE_INT "lo_<k>" (0 not placed, 1 placed, 2
       observable); none at a step where the layout failed;
     - for every follower flying to its formation slot (BlimpStatus.slot_mode set: following
-      with a valid track): NAMED_VALUE_INT "fm_<k>" (0 fallback, 1 slot, 2 separating).
+      with a valid track): NAMED_VALUE_INT "fm_<k>" (0 fallback, 1 slot, 2 separating);
+    - while a switch is pending (the switch timeline: requested at the first, switched at the
+      step "leader" changes): NAMED_VALUE_INT "pending" (the asked-for leader) and "handover"
+      (1: the automatic handover placed the new leader and turns the old one, 0: not).
     A name over 10 characters is not written: v_/d_/psi_ for sysids above 99 (psi_100_1);
     the layout's and the mode's names fit every sysid (lx_255)."""
 
@@ -651,6 +654,9 @@ class EstimateRecorder:
         d, swarm, ms = self.dialect, pipeline.swarm, time_ms & 0xFFFFFFFF
         f32, i32 = d.MAVLink_named_value_float_message, d.MAVLink_named_value_int_message
         out = [self._pack(i32(ms, b"leader", swarm.leader))]
+        if swarm.pending:
+            out += [self._pack(i32(ms, b"pending", swarm.pending)),
+                    self._pack(i32(ms, b"handover", int(pipeline.handover_turning)))]
         for obs in pipeline.cfg.order:
             tgt = swarm.follows(obs)
             if tgt == 0 or len(f"psi_{obs}_{tgt}") > RECORD_NAME_LEN:

@@ -49,6 +49,32 @@ def test_a_recorded_trial_writes_its_tlog_and_truth(trial):
     assert (out / f"{name}.truth.csv").read_text().startswith("# blimp-sitl ground truth")
 
 
+def test_the_tlog_holds_the_switch_timeline(trial, dialect):
+    """The pending records (docs/mavlink-tools.md) span each switch the runner's JSON lists:
+    the first at the request, the last one step before the leader record changes."""
+    from tools.blimp_log.reader import TlogReader
+
+    out, name, result = trial
+    pending: dict[int, int] = {}
+    handover: dict[int, int] = {}
+    leader: dict[int, int] = {}
+    for rec in TlogReader(out / f"{name}.tlog", dialect):
+        m = rec.msg
+        if m.get_type() == "NAMED_VALUE_INT":
+            book = {"pending": pending, "handover": handover, "leader": leader}.get(m.name)
+            if book is not None:
+                book[m.time_boot_ms] = m.value
+    timeline = [e for e in result["switch_timeline"] if e["switched_s"] is not None]
+    assert timeline and set(handover) == set(pending)
+    for e in timeline:
+        span = sorted(ms for ms, v in pending.items() if v == e["new_leader"]
+                      and e["requested_s"] * 1000 - 1 <= ms < e["switched_s"] * 1000 + 1)
+        assert span[0] == pytest.approx(e["requested_s"] * 1000, abs=1)
+        after = min(ms for ms in leader if ms > span[-1])
+        assert leader[after] == e["new_leader"] and leader[span[-1]] != e["new_leader"]
+    assert any(handover.values())          # the ground station turned the old leader
+
+
 # every metric sitl.metrics.evaluate computes; the tlog route must give the runner's value to
 # float rounding (relative 1e-12: in practice the same bits)
 TLOG_AGREE = ["completed", "why_not", "switches", "acquired_s", "waypoint_s", "average_area_m2",
