@@ -328,6 +328,16 @@ class _Reader:
             raise self.fail(path + (key,), f"must be within [{lo}, {hi}], got {value}")
         return value
 
+    def boolean(self, data: dict, path: tuple, key: str, default: bool | None = None) -> bool:
+        if key not in data:
+            if default is None:
+                raise self.fail(path + (key,), "missing (required)")
+            return default
+        value = data[key]
+        if not isinstance(value, bool):
+            raise self.fail(path + (key,), f"expected true or false, got {value!r}")
+        return value
+
     def string(self, data: dict, path: tuple, key: str, default: str | None = None,
                allow_int: bool = False) -> str:
         if key not in data:
@@ -397,11 +407,7 @@ class _Reader:
                 raise self.fail(path + ("handover",), f"unknown handover "
                                 f"{values['handover']!r} (one of: {', '.join(HANDOVERS)})")
         if "handover_keep_tracks" in data:
-            keep = data["handover_keep_tracks"]
-            if not isinstance(keep, bool):
-                raise self.fail(path + ("handover_keep_tracks",),
-                                f"expected true or false, got {keep!r}")
-            values["handover_keep_tracks"] = keep
+            values["handover_keep_tracks"] = self.boolean(data, path, "handover_keep_tracks")
         for f in fields(Formation):
             if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks"):
                 signed = f.name in ("psi_setpoint_rad", "height_offset_m", "slot_bearing_rad")
@@ -411,9 +417,7 @@ class _Reader:
     def identity(self, data: Any, path: tuple) -> Identity:
         data = self.table(data, path, {"hue_range", "aruco_id", "aruco_size_m", "sat_min",
                                        "val_min", "tinted"})
-        tinted = data.get("tinted", False)
-        if not isinstance(tinted, bool):
-            raise self.fail(path + ("tinted",), f"expected true or false, got {tinted!r}")
+        tinted = self.boolean(data, path, "tinted", False)
         hue = None
         if "hue_range" in data:
             hue = self.pair(data, path, "hue_range", integer=True)

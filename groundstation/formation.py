@@ -159,6 +159,9 @@ def assignment_cost(assignment: Mapping[int, int], slots: Sequence[Slot],
     return total
 
 
+PLACED_SIGMA_M = 0.5      # a layout position this well known (1 sigma) is used to steer by
+
+
 @dataclass(frozen=True)
 class SlotCommand:
     range_m: float
@@ -186,7 +189,7 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
     c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
     back, turn = 0.0, 0.0
     for o in others:
-        if o.sysid == own.sysid or not o.placed or not o.position_sigma_m < 0.5:
+        if o.sysid == own.sysid or not o.placed or not o.position_sigma_m < PLACED_SIGMA_M:
             continue
         ex, ey = o.x_m - own.x_m, o.y_m - own.y_m
         dx, dy = c * ex + s * ey, -s * ex + c * ey
@@ -206,9 +209,6 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
     turn = max(-f.slot_turn_max_rad, min(f.slot_turn_max_rad,
                                          f.slot_gain_rad_per_m * (y_slot - own.y_m)))
     return SlotCommand(slot.range_m, max(-lim, min(lim, slot.bearing_rad - turn)), "slot")
-
-
-PLACED_SIGMA_M = 0.5      # a layout position this well known (1 sigma) is used to steer by
 
 
 def sight_line(own: BlimpEstimate | None, target: BlimpEstimate | None,

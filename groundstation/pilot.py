@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from groundstation.control import Setpoint, SetpointMode
-from groundstation.swarm import Alert, AlertKind, Side, side_of, turn_choice
+from groundstation.swarm import Alert, AlertKind, Side, lateral_of, side_of, turn_choice
 
 
 @dataclass(frozen=True)
@@ -250,8 +250,7 @@ class ScriptedPilot:
 
 def _lateral(me: Pose, poses: dict[int, Pose]) -> dict[int, float]:
     """Each blimp's place to the right of me [m], as the operator sees the room."""
-    c, s = math.cos(me.yaw_rad), math.sin(me.yaw_rad)
-    return {k: -s * (p.north_m - me.north_m) + c * (p.east_m - me.east_m)
+    return {k: lateral_of(me.yaw_rad, (me.north_m, me.east_m), (p.north_m, p.east_m))
             for k, p in poses.items()}
 
 

@@ -93,11 +93,17 @@ def turn_choice(order: tuple[int, ...], leader: int, side: Side,
     return paper if paper in direct else direct[0]
 
 
+def lateral_of(heading_rad: float, from_ne: tuple[float, float],
+               to_ne: tuple[float, float]) -> float:
+    """How far [m] a point lies to the right of a heading (NED yaw, positive clockwise from
+    north) through from_ne."""
+    dn, de = to_ne[0] - from_ne[0], to_ne[1] - from_ne[1]
+    return math.cos(heading_rad) * de - math.sin(heading_rad) * dn
+
+
 def side_of(heading_rad: float, from_ne: tuple[float, float], to_ne: tuple[float, float]) -> Side:
     """Which side of a heading (NED yaw, positive clockwise from north) a point lies on."""
-    dn, de = to_ne[0] - from_ne[0], to_ne[1] - from_ne[1]
-    cross = math.cos(heading_rad) * de - math.sin(heading_rad) * dn
-    return Side.RIGHT if cross > 0 else Side.LEFT
+    return Side.RIGHT if lateral_of(heading_rad, from_ne, to_ne) > 0 else Side.LEFT
 
 
 class Phase(Enum):
@@ -123,7 +129,7 @@ class SwarmState:
     pending_since_s: float = 0.0            # when the pending switch was asked for
     epoch: int = 0
     switch_timeout_s: float = math.inf      # a pending switch is given up after this long
-    now_s: float = 0.0                      # the time of the event being handled
+    now_s: float = 0.0                      # the time of the call being handled (events)
     search_since_s: dict[int, float] = field(default_factory=dict)
     alerts: dict[tuple[AlertKind, int], Alert] = field(default_factory=dict)
 
@@ -218,8 +224,7 @@ class Swarm:
         self.search_timeout_s = search_timeout_s
         self.keep_tracks = keep_tracks
         self.events = events if events is not None else EventStream()
-        self._t_s = 0.0                     # time of the call being handled (for events)
-        self._tracks: Tracks | None = None  # the tick's tracks (for the handover)
+        self._tracks: Tracks | None = None  # the tick's tracks (for its switch action)
         roles = {s: (Role.LEADER if s == leader else Role.SEARCHING) for s in order}
         follows = {s: (0 if s == leader else leader) for s in order}
         self.s = SwarmState(order, leader, roles, follows, switch_timeout_s=switch_timeout_s)
@@ -268,12 +273,12 @@ class Swarm:
     def request_switch(self, new_leader: int, t_s: float, source: str = "operator") -> str:
         """The operator (or the turn rule, or an accepted assistant proposal) asks for a new
         leader. Returns the action taken."""
-        self._t_s = self.s.now_s = t_s
+        self.s.now_s = t_s
         self.s.pending_source = source
         return self._dispatch(Event.REQUEST, t_s, new_leader, None)
 
     def cancel_switch(self, t_s: float) -> str:
-        self._t_s = t_s
+        self.s.now_s = t_s
         return self._dispatch(Event.CANCEL, t_s, 0, None)
 
     def rejoin(self, sysid: int, t_s: float, tracks: Tracks | None = None) -> int:
@@ -285,7 +290,7 @@ class Swarm:
         a switch. A pending switch to or from it is cancelled. Returns the leader now."""
         if sysid not in self.s.order:
             raise ValueError(f"blimp {sysid} is not in the swarm {self.s.order}")
-        self._t_s = t_s
+        self.s.now_s = t_s
         old, order = self.s.leader, self.s.order
         if self.s.phase is Phase.PENDING and (sysid == old or self.s.pending == sysid):
             self._a_cancel(t_s, 0)
@@ -294,7 +299,8 @@ class Swarm:
             i = order.index(sysid)
             after = [order[(i + k) % len(order)] for k in range(1, len(order))]
             new = next((c for c in after if tracks is not None and tracks(c, sysid)), after[0])
-            self._hand_over(t_s, new, old_follows=False, why=f"blimp {old} rebooted")
+            self._hand_over(t_s, new, old_follows=False, why=f"blimp {old} rebooted",
+                            tracks=tracks)
             text = (f"blimp {sysid} rebooted in flight: blimp {new} leads now; blimp {sysid} "
                     f"rejoins as a follower")
         elif sysid != old:
@@ -313,10 +319,10 @@ class Swarm:
         """Advance the switch (mutual visibility, timeout) and every non-leader's role. joins:
         "observer may follow target now" for a follower of a follower that sees the leader
         (its track valid at a range it can follow from; tracks where not given)."""
-        self._t_s = self.s.now_s = t_s
-        self._tracks = tracks or sees
+        self.s.now_s = t_s
+        tracks = self._tracks = tracks or sees
         action = self._dispatch(Event.TICK, t_s, 0, sees)
-        self._update_followers(t_s, sees, tracks or sees, joins or tracks or sees)
+        self._update_followers(t_s, sees, tracks, joins or tracks)
         return action
 
     def _dispatch(self, event: Event, t_s: float, new: int, sees: Sees | None) -> str:
@@ -375,9 +381,10 @@ class Swarm:
 
     def _a_switch(self, t_s: float, new: int) -> None:
         new, self.s.pending = self.s.pending, 0
-        self._hand_over(t_s, new, old_follows=True)
+        self._hand_over(t_s, new, old_follows=True, tracks=self._tracks)
 
-    def _hand_over(self, t_s: float, new: int, old_follows: bool, why: str = "") -> None:
+    def _hand_over(self, t_s: float, new: int, old_follows: bool, why: str = "",
+                   tracks: Tracks | None = None) -> None:
         """The lead passes to `new` (a new epoch). The old leader follows it at once when
         old_follows (after a switch it sees it: mutual visibility), else searches for it; every
         other blimp searches for it (the follow table turns a search that already sees the new
@@ -388,7 +395,6 @@ class Swarm:
         self.s.leader = new
         self.s.epoch = (self.s.epoch + 1) & 0xFFFF
         self._clear(AlertKind.LEADER_SELECTION)
-        tracks = self._tracks
         for sysid in self.s.order:
             target = self.s.follows[sysid]
             if sysid == new:
@@ -454,7 +460,7 @@ class Swarm:
         for key in list(self.s.alerts):
             if key[0] is kind and (sysid is None or self.s.alerts[key].sysid == sysid):
                 gone = self.s.alerts.pop(key)
-                self._emit(AlertCleared(self._t_s, gone.sysid, gone.kind, gone.text))
+                self._emit(AlertCleared(self.s.now_s, gone.sysid, gone.kind, gone.text))
 
     # -- BLIMP_SWARM_ROLE --------------------------------------------------------------------------
 

@@ -388,10 +388,10 @@ def switch_timeline(events, traj: metrics.Trajectory,
             open_["given_up_s"], open_ = e.t_s, None
     t = traj.t_s
     valid = np.all(traj.valid | (traj.follows == 0), axis=1)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     for entry in out:
         end = entry["switched_s"] if entry["switched_s"] is not None else entry["given_up_s"]
         end = end if end is not None else math.inf
-        step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
         entry["operator_yaw_s"] = round(step * sum(
             1 for ts, on in yawing if on and entry["requested_s"] <= ts < end), 3)
         if entry["switched_s"] is not None:
