@@ -29,7 +29,7 @@ import numpy as np
 
 from sitl.clock import Clock, parse_speedup
 from sitl.firmware import FirmwareMissing
-from sitl.params import RADIO_PRESETS
+from sitl.params import RADIO_PRESETS, ROOM_PRESETS
 from sitl.scenarios import SCENARIOS
 from sitl.world import World
 
@@ -309,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", default="line", choices=sorted(SCENARIOS))
     run.add_argument("--speedup", default="1", help="X simulated seconds per wall second, or max")
     run.add_argument("--radio", default="wifi", choices=sorted(RADIO_PRESETS))
+    run.add_argument("--room", default="lab", choices=sorted(ROOM_PRESETS),
+                     help="the room (lab: 12 x 8 x 3 m; hall: 30 x 20 x 6 m)")
     run.add_argument("--livery", default="tinted", choices=["tinted", "band"],
                      help="tinted: whole envelope in the identity colour (default); band: the "
                           "colour band only, which a follower straight behind cannot see")
@@ -349,7 +351,7 @@ def run(args) -> int:
         print("blimp-sitl: the flashed image in QEMU is `blimp-flash hil --blimps N` now "
               "(docs/board.md)", file=sys.stderr)
         return 2
-    params = SimParams()
+    params = SimParams(room=ROOM_PRESETS[args.room])
     if args.aruco:
         params = replace(params, camera=replace(params.camera, aruco=True))
     storage = Path(args.storage).resolve() if args.storage else None

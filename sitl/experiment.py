@@ -25,6 +25,7 @@ import numpy as np
 from blimpspec import truth as truth_format
 from sitl import metrics
 from sitl.log import TruthLog
+from sitl.params import ROOM_PRESETS, room_preset
 
 TURNS = ("RR", "LL", "RL", "LR")   # direction of the turn at waypoint j, then at j+1
 START_HOLD_S = 15.0                # the pilot waits this long for the formation to form
@@ -51,10 +52,16 @@ class Variant:
     turn_slowdown_rad: float = 0.8
     arrive_radius_m: float = metrics.ARRIVE_RADIUS_M   # the pilot's "at the waypoint" (0.6 m)
     time_limit_s: float = 150.0
+    room: str = "lab"               # sitl.params.ROOM_PRESETS: the course is centred in it
 
     def label(self) -> str:
         return (f"turn {self.turn_deg:g} deg {self.turns}, {self.followers} followers, "
-                f"hfov {self.hfov_deg:g} deg, radio {self.radio}, livery {self.livery}")
+                f"hfov {self.hfov_deg:g} deg, radio {self.radio}, livery {self.livery}"
+                + ("" if self.room == "lab" else f", room {self.room}"))
+
+    def room_params(self):
+        """The room of this variant (a ValueError naming the known rooms for an unknown one)."""
+        return room_preset(self.room)
 
 
 @dataclass(frozen=True)
@@ -89,12 +96,17 @@ class Course:
     waypoints_ne: list[tuple[float, float]]     # [waypoint j, waypoint j+1, goal]
 
 
-def course(v: Variant, room_length_m: float = 12.0, room_width_m: float = 8.0) -> Course:
+def course(v: Variant, room_length_m: float | None = None,
+           room_width_m: float | None = None) -> Course:
     """The start, waypoints j and j+1 and the goal: legs of v.legs_m joined by two turns of
     v.turn_deg in the directions v.turns. Laid out heading north, or east when that fits better,
-    then centred in the room (with room behind the start for the formation)."""
+    then centred in the room (v.room's, unless given; with room behind the start for the
+    formation)."""
     if len(v.turns) != 2 or any(c not in "LR" for c in v.turns):
         raise ValueError(f"turns must be two of L/R, e.g. RR or RL, got {v.turns!r}")
+    room = v.room_params()
+    room_length_m = room.length_m if room_length_m is None else room_length_m
+    room_width_m = room.width_m if room_width_m is None else room_width_m
     turn = math.radians(v.turn_deg)
     best = None
     for h0 in (0.0, math.pi / 2, math.pi, -math.pi / 2):
@@ -193,7 +205,8 @@ def _world(spec: TrialSpec, start_pos: np.ndarray, start_yaw: np.ndarray):
 
     v = spec.variant
     base = SimParams()
-    params = replace(base, camera=replace(base.camera, hfov_rad=math.radians(v.hfov_deg)))
+    params = replace(base, camera=replace(base.camera, hfov_rad=math.radians(v.hfov_deg)),
+                     room=v.room_params())
     n = v.followers + 1
     kwargs = dict(seed=spec.seed, scenario="line", params=params, radio=v.radio,
                   livery=v.livery)
@@ -205,6 +218,12 @@ def _world(spec: TrialSpec, start_pos: np.ndarray, start_yaw: np.ndarray):
     world.af.q[:] = euler_to_quat(np.zeros(n), np.zeros(n), start_yaw)
     world.af.sync()
     return world
+
+
+def _room_size(v: Variant) -> dict:
+    """initial_formation's room arguments for the variant's room."""
+    room = v.room_params()
+    return {"room_length_m": room.length_m, "room_width_m": room.width_m}
 
 
 def _config(v: Variant):
@@ -295,7 +314,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     wall0 = time.perf_counter()
     v = spec.variant
     c = course(v)
-    start_pos, start_yaw = initial_formation(c, v.followers, _formation_rng(spec.seed))
+    start_pos, start_yaw = initial_formation(c, v.followers, _formation_rng(spec.seed),
+                                             **_room_size(v))
     cfg = _config(v)
     cfg = replace(cfg, formation=replace(cfg.formation, handover=spec.handover,
                                          handover_keep_tracks=spec.handover == "auto"))
@@ -872,6 +892,9 @@ def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser
                     help="rad of heading error at which the pilot's forward stick reaches 0")
     ap.add_argument("--arrive-radius", type=float, default=d.arrive_radius_m,
                     help="m: the pilot (and the metrics) count a waypoint reached within this")
+    ap.add_argument("--room", choices=sorted(ROOM_PRESETS), default=d.room,
+                    help="the room the course is centred in (lab: 12 x 8 x 3 m, the paper's "
+                         "size; hall: 30 x 20 x 6 m)")
     return ap
 
 
@@ -880,7 +903,7 @@ def variant_from(args) -> Variant:
                    hfov_deg=args.hfov_deg, radio=args.radio, livery=args.livery,
                    legs_m=tuple(args.legs), cruise=args.cruise,
                    reaction_delay_s=args.reaction_delay, turn_slowdown_rad=args.turn_slowdown,
-                   arrive_radius_m=args.arrive_radius)
+                   arrive_radius_m=args.arrive_radius, room=args.room)
 
 
 def main(argv: Iterable[str] | None = None) -> int:
@@ -902,7 +925,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     try:
         c = course(v)
         for spec in specs:              # every seed's formation placed before any trial runs
-            initial_formation(c, v.followers, _formation_rng(spec.seed))
+            initial_formation(c, v.followers, _formation_rng(spec.seed), **_room_size(v))
     except ValueError as exc:
         print(f"blimp-sitl experiment: {exc}", file=sys.stderr)
         return 2

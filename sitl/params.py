@@ -104,6 +104,21 @@ class RoomParams:
     height_m: float = 3.0
 
 
+# The rooms a run or an experiment can name (`--room`). "lab" is the default, the size of the
+# room of the paper's experiment; "hall" is a sports hall with room for twenty blimps.
+ROOM_PRESETS: dict[str, RoomParams] = {
+    "lab": RoomParams(),
+    "hall": RoomParams(length_m=30.0, width_m=20.0, height_m=6.0),
+}
+
+
+def room_preset(name: str) -> RoomParams:
+    """The room called `name` (ROOM_PRESETS); a ValueError that lists the known ones else."""
+    if name not in ROOM_PRESETS:
+        raise ValueError(f"unknown room {name!r}; known: {', '.join(sorted(ROOM_PRESETS))}")
+    return ROOM_PRESETS[name]
+
+
 @dataclass(frozen=True)
 class ImuParams:
     """MPU-6000-class IMU in the gondola."""

@@ -84,6 +84,37 @@ def test_an_initial_formation_that_does_not_fit_is_a_clear_error():
         ex.initial_formation(c, 11, ex._formation_rng(1), room_length_m=7.0, room_width_m=4.0)
 
 
+def test_a_course_is_centred_in_the_room_it_names():
+    lab, hall = ex.course(ex.Variant()), ex.course(ex.Variant(room="hall"))
+    for c, room in ((lab, ex.room_preset("lab")), (hall, ex.room_preset("hall"))):
+        pts = np.array([c.start_ne] + c.waypoints_ne)
+        centre = (pts.min(0) + pts.max(0)) / 2
+        assert 0 < pts.min() and (pts[:, 0] < room.length_m).all() and \
+            (pts[:, 1] < room.width_m).all()
+        # the same course, shifted: the legs and turns do not depend on the room
+        assert np.allclose(pts - pts[0], np.array([lab.start_ne] + lab.waypoints_ne)
+                           - np.array(lab.start_ne))
+        assert abs(centre[0] - room.length_m / 2) < 2.0 and abs(centre[1] - room.width_m / 2) < 2.0
+    big = ex.Variant(legs_m=(14.0, 8.0, 8.0), room="hall")       # a course for a big formation
+    ex.course(big)
+    with pytest.raises(ValueError, match="does not fit the 12 m x 8 m room"):
+        ex.course(ex.Variant(legs_m=big.legs_m))
+    pos, _ = ex.initial_formation(ex.course(big), 9, ex._formation_rng(1), **ex._room_size(big))
+    hall = ex.room_preset("hall")
+    assert (pos[:, :2] >= ex.WALL_CLEARANCE_M).all() and \
+        (pos[:, 0] <= hall.length_m - ex.WALL_CLEARANCE_M).all()
+    c = ex.course(big)
+    assert np.ptp(np.array([c.start_ne] + c.waypoints_ne), axis=0).max() > 12.0
+
+
+def test_an_unknown_room_is_a_clear_error(capsys):
+    with pytest.raises(ValueError, match="unknown room 'gym'; known: hall, lab"):
+        ex.course(ex.Variant(room="gym"))
+    with pytest.raises(SystemExit) as stop:
+        ex.main(["--room", "gym", "--trials", "1"])
+    assert stop.value.code == 2 and "invalid choice: 'gym'" in capsys.readouterr().err
+
+
 def test_paired_specs_use_the_same_seeds():
     specs = ex.specs_for(3, 10, "both", ex.Variant())
     assert [(s.seed, s.switch) for s in specs] == [(10, True), (11, True), (12, True),

@@ -15,7 +15,7 @@ import pytest
 
 from sitl.airframe import Airframes
 from sitl.frames import GRAVITY_M_S2, euler_to_quat
-from sitl.params import AirframeParams, RoomParams, SimParams
+from sitl.params import ROOM_PRESETS, AirframeParams, RoomParams, SimParams, room_preset
 from sitl.world import World
 
 AF = AirframeParams()
@@ -167,6 +167,26 @@ def test_flying_into_a_wall_is_reported():
     # Pushed back out: the hull's extent along x (pitched, so under a) ends at the wall.
     extent_x = math.sqrt(float(np.sum(w.af.rot[0, 0, :] ** 2 * np.array(AF.semi_axes_m) ** 2)))
     assert w.af.p[0, 0] + extent_x <= RoomParams().length_m + 1e-9
+
+
+def test_the_hall_preset_moves_the_walls_out():
+    """The same 10 s push north from the room's middle (where the scenarios start): in the lab
+    (12 m long) the far wall stops the blimp at 11.6 m; in the hall (30 m x 20 m x 6 m,
+    ROOM_PRESETS) it flies on 10.5 m, to 25.5 m, and touches nothing."""
+    flights = {}
+    for name in ("lab", "hall"):
+        w = world(room=ROOM_PRESETS[name])
+        start = w.af.p[0, :2].copy()
+        w.set_rotor_commands(1, [0.6, 0.6, 0.0, 0.0])
+        w.step(10.0)
+        flights[name] = (start, w.af.p[0, 0], [c.other for c in w.collisions])
+    hall = ROOM_PRESETS["hall"]
+    assert (hall.length_m, hall.width_m, hall.height_m) == (30.0, 20.0, 6.0)
+    assert np.allclose(flights["hall"][0], (15.0, 10.0), atol=2.0)
+    assert "wall_x1" in flights["lab"][2] and flights["lab"][1] < 12.0
+    assert flights["hall"][2] == [] and flights["hall"][1] - flights["hall"][0][0] > 10.0
+    with pytest.raises(ValueError, match="unknown room 'gym'; known: hall, lab"):
+        room_preset("gym")
 
 
 def test_two_blimps_colliding_are_both_reported():
