@@ -45,10 +45,14 @@ from groundstation.pilot import (
     StickScale,
     operator_setpoint,
 )
+from groundstation.recording import JPEG_SOI, VideoRecorder
 from groundstation.swarm import Alert, AlertKind, Role, Swarm, SwitchAssistant
 from groundstation.vision import BlimpDetector, Detection, targets_for
 
 TELEMETRY_STALE_S = 1.0
+SESSION_INFO = "session.json"   # a session folder's start time and swarm (blimp-log replay)
+DEFAULT_VIDEO_MAX_BYTES = 1 << 30
+BAD_FRAME: list = []       # Pipeline.detect's answer for a frame OpenCV cannot take (by identity)
 CAMERA_LOST_S = 2.0
 CAMERA_FROZEN_S = 1.0     # byte-identical frames for longer than this: a frozen camera
 FROZEN_SAMPLE_STRIDE = 8  # frames are compared on every 8th row and column (1/64 of the pixels)
@@ -157,19 +161,22 @@ class Pipeline:
 
     # -- inputs ------------------------------------------------------------------------------
 
-    def on_frame(self, observer: int, t_s: float, frame_bgr: np.ndarray | None) -> list[Detection]:
+    def on_frame(self, observer: int, t_s: float, frame_bgr: np.ndarray | None,
+                 detected: list[Detection] | None = None) -> list[Detection]:
         """Detect every other blimp in observer's frame and update its tracks. A bad frame is
         counted and treated as a frame that shows nothing; so is a repeated one (byte-identical
         to the frame before it on a sparse sample: a live sensor's noise never repeats, so it
         carries no new measurement and must not keep a track alive). None: the camera gave no
-        frame (the tracks age; no frame for CAMERA_LOST_S is an alert)."""
+        frame (the tracks age; no frame for CAMERA_LOST_S is an alert). `detected`: this
+        frame's detections, made already by `detect` (another thread, as the replay does)."""
         st = self.status[observer]
         dets: list[Detection] = []
         if frame_bgr is not None and not self._repeated(st, t_s, frame_bgr):
-            try:
-                dets = self.detectors[observer].detect(frame_bgr)
-            except cv2.error:
+            made = detected if detected is not None else self.detect(observer, frame_bgr)
+            if made is BAD_FRAME:
                 st.bad_frames += 1
+            else:
+                dets = made
         tel = st.telemetry
         yaw_rate = tel.yaw_rate_rad_s if tel is not None and t_s - tel.t_s < TELEMETRY_STALE_S \
             else 0.0
@@ -180,6 +187,14 @@ class Pipeline:
             st.last_frame_s = t_s
         st.last_detections = dets
         return dets
+
+    def detect(self, observer: int, frame_bgr: np.ndarray) -> list[Detection]:
+        """observer's detector on one frame; BAD_FRAME where OpenCV cannot take it. Only one
+        thread at a time may detect for one observer (its detector keeps buffers)."""
+        try:
+            return self.detectors[observer].detect(frame_bgr)
+        except cv2.error:
+            return BAD_FRAME
 
     @staticmethod
     def _repeated(st: BlimpStatus, t_s: float, frame: np.ndarray) -> bool:
@@ -490,10 +505,15 @@ def camera_source(text: str) -> int | str:
 class CameraReader(threading.Thread):
     """Reads one camera in its own thread (cv2.VideoCapture, FFMPEG for URLs and files) and
     keeps only the newest frame. A dead or missing camera is retried every retry_s; the event
-    loop only ever looks at `latest()` and never waits on it."""
+    loop only ever looks at `latest()` and never waits on it. With a `recorder`
+    (recording.VideoRecorder) a URL or file source is read raw: FFMPEG hands over each received
+    JPEG, which is recorded as it came and decoded here with cv2.imdecode (what a replay
+    decodes too, so the pixels are the same); a stream that is not MJPEG is read decoded and
+    not recorded (`record_error` says so)."""
 
     def __init__(self, source: str, retry_s: float = 2.0, timeout_ms: int = 3000,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, recorder: Any = None,
+                 observer: int = 0):
         super().__init__(daemon=True, name=f"camera {source}")
         self.clock = clock                 # capture times in the ground station's clock
         # a dead camera is an alert (Pipeline.alerts), not a line on stderr every retry
@@ -508,13 +528,38 @@ class CameraReader(threading.Thread):
         self.seq = 0
         self.opened = False
         self.failures = 0
+        self.recorder = recorder
+        self.observer = observer
+        self.record_error: str | None = (
+            "a local camera device is not recorded (its frames are not JPEG)"
+            if recorder is not None and isinstance(self.source, int) else None)
 
     def _open(self) -> cv2.VideoCapture:
         if isinstance(self.source, int):
             return cv2.VideoCapture(self.source)
-        return cv2.VideoCapture(self.source, cv2.CAP_FFMPEG,
-                                [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, self.timeout_ms,
-                                 cv2.CAP_PROP_READ_TIMEOUT_MSEC, self.timeout_ms])
+        cap = cv2.VideoCapture(self.source, cv2.CAP_FFMPEG,
+                               [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, self.timeout_ms,
+                                cv2.CAP_PROP_READ_TIMEOUT_MSEC, self.timeout_ms])
+        if self._raw() and cap.isOpened():
+            cap.set(cv2.CAP_PROP_FORMAT, -1)    # the received packets, not decoded
+        return cap
+
+    def _raw(self) -> bool:
+        return self.recorder is not None and self.record_error is None
+
+    def _frame(self, data: np.ndarray, captured: float) -> np.ndarray | None:
+        """A read's frame; in raw mode the packet is a JPEG, recorded, then decoded. None: the
+        stream is not MJPEG (raw mode is then given up for good)."""
+        if not self._raw():
+            return data
+        jpeg = data.tobytes()
+        if not jpeg.startswith(JPEG_SOI):
+            self.record_error = "the camera's stream is not MJPEG: its video is not recorded"
+            return None
+        frame = cv2.imdecode(data.reshape(-1), cv2.IMREAD_COLOR)
+        if frame is not None:
+            self.recorder.write(self.observer, self.seq + 1, captured, jpeg)
+        return frame
 
     def run(self) -> None:
         while not self._stop.is_set():
@@ -529,17 +574,26 @@ class CameraReader(threading.Thread):
             if isinstance(self.source, str) and Path(self.source).is_file():
                 fps = cap.get(cv2.CAP_PROP_FPS)
                 pace = 1.0 / fps if fps and fps > 0 else 1.0 / 30
+            raw = self._raw()
             while not self._stop.is_set():
-                ok, frame = cap.read()
-                if not ok or frame is None:
+                ok, data = cap.read()
+                if not ok or data is None:
                     break
+                captured = self.clock()
+                frame = self._frame(data, captured)
+                if frame is None:
+                    if raw and not self._raw():     # not MJPEG: read it decoded instead
+                        break
+                    continue                        # a JPEG that does not decode: skipped
                 with self._lock:
                     self.seq += 1
-                    self._latest = (self.seq, self.clock(), frame)
+                    self._latest = (self.seq, captured, frame)
                 if pace:
                     self._stop.wait(pace)
             cap.release()
             self.opened = False
+            if raw and not self._raw():
+                continue                            # reopen at once, decoded
             self.failures += 1
             self._stop.wait(self.retry_s)
 
@@ -566,19 +620,27 @@ class SessionLog:
         self.tlog_path = self.folder / tlog_name
         self.frames_path = self.folder / frames_name if frames_name else None
         self._tlog = open(self.tlog_path, "ab", buffering=0)  # noqa: SIM115 - closed in close()
+        self.tlog_bytes = self.tlog_path.stat().st_size   # where the next record will start
         self._frames = (open(self.frames_path, "a", encoding="utf-8")  # noqa: SIM115
                         if self.frames_path else None)
 
-    def packet(self, data: bytes, unix_s: float | None = None) -> None:
-        stamp = int((time.time() if unix_s is None else unix_s) * 1e6)
+    def packet(self, data: bytes, unix_s: float | None = None,
+               stamp_us: int | None = None) -> None:
+        """One record: stamped with unix_s (default: now), or exactly stamp_us [us]."""
+        stamp = stamp_us if stamp_us is not None else int(
+            (time.time() if unix_s is None else unix_s) * 1e6)
         record = memoryview(struct.pack(">Q", stamp) + bytes(data))
+        self.tlog_bytes += len(record)
         while record:                  # a regular file takes it whole; loop on a short write
             record = record[self._tlog.write(record):]
 
     def frame(self, observer: int, seq: int, t_s: float, captured_s: float,
               detections: list[Detection]) -> None:
+        """One processed frame. `tlog_bytes` is the tlog's length when it was processed: the
+        records before that offset reached the pipeline before this frame (replay's order)."""
         line = {"observer": observer, "seq": seq, "t_s": round(t_s, 6),
                 "captured_s": round(captured_s, 6), "unix_s": round(time.time(), 6),
+                "tlog_bytes": self.tlog_bytes,
                 "detections": [asdict(d) for d in detections]}
         if self._frames is not None:
             self._frames.write(json.dumps(line) + "\n")
@@ -650,9 +712,38 @@ class EstimateRecorder:
                                           else None)
         return names
 
-    def packets(self, pipeline: Pipeline, t_s: float, time_ms: int) -> list[bytes]:
-        d, swarm, ms = self.dialect, pipeline.swarm, time_ms & 0xFFFFFFFF
+    def layout_records(self, layout: LayoutEstimate | None, time_ms: int) -> list:
+        """The lx/ly/lh/lo records (unpacked messages) of one layout estimate."""
+        d, ms = self.dialect, time_ms & 0xFFFFFFFF
         f32, i32 = d.MAVLink_named_value_float_message, d.MAVLink_named_value_int_message
+        out = []
+        for s, b in (layout.blimps.items() if layout is not None else ()):
+            names = self._layout_names(s)
+            if names is None:
+                continue
+            place = (LAYOUT_OBSERVABLE if b.observable else
+                     LAYOUT_PLACED if b.placed else LAYOUT_NOT_PLACED)
+            out += [f32(ms, names[0], b.x_m), f32(ms, names[1], b.y_m),
+                    f32(ms, names[2], b.heading_rad), i32(ms, names[3], place)]
+        return out
+
+    def track_records(self, est: TrackEstimate | None, obs: int, tgt: int,
+                      time_ms: int) -> list:
+        """The v/d/psi records (unpacked messages) of obs's track of tgt."""
+        d, ms = self.dialect, time_ms & 0xFFFFFFFF
+        f32, i32 = d.MAVLink_named_value_float_message, d.MAVLink_named_value_int_message
+        out = [i32(ms, f"v_{obs}_{tgt}".encode(), int(est is not None and est.valid))]
+        if est is not None:
+            out += [f32(ms, f"d_{obs}_{tgt}".encode(), est.distance_m),
+                    f32(ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)]
+        return out
+
+    def pack(self, msg: Any) -> bytes:
+        return self._pack(msg)
+
+    def packets(self, pipeline: Pipeline, t_s: float, time_ms: int) -> list[bytes]:
+        swarm, ms = pipeline.swarm, time_ms & 0xFFFFFFFF
+        i32 = self.dialect.MAVLink_named_value_int_message
         out = [self._pack(i32(ms, b"leader", swarm.leader))]
         if swarm.pending:
             out += [self._pack(i32(ms, b"pending", swarm.pending)),
@@ -661,22 +752,9 @@ class EstimateRecorder:
             tgt = swarm.follows(obs)
             if tgt == 0 or len(f"psi_{obs}_{tgt}") > RECORD_NAME_LEN:
                 continue
-            est = pipeline.estimate(obs, tgt, t_s)
-            valid = est is not None and est.valid
-            out.append(self._pack(i32(ms, f"v_{obs}_{tgt}".encode(), int(valid))))
-            if est is not None:
-                out.append(self._pack(f32(ms, f"d_{obs}_{tgt}".encode(), est.distance_m)))
-                out.append(self._pack(f32(ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)))
-        layout = pipeline.layout_now(t_s)
-        for s, b in (layout.blimps.items() if layout is not None else ()):
-            names = self._layout_names(s)
-            if names is None:
-                continue
-            place = (LAYOUT_OBSERVABLE if b.observable else
-                     LAYOUT_PLACED if b.placed else LAYOUT_NOT_PLACED)
-            out += [self._pack(f32(ms, names[0], b.x_m)), self._pack(f32(ms, names[1], b.y_m)),
-                    self._pack(f32(ms, names[2], b.heading_rad)),
-                    self._pack(i32(ms, names[3], place))]
+            out += [self._pack(msg) for msg in
+                    self.track_records(pipeline.estimate(obs, tgt, t_s), obs, tgt, ms)]
+        out += [self._pack(msg) for msg in self.layout_records(pipeline.layout_now(t_s), ms)]
         for s in pipeline.cfg.order:
             mode = pipeline.status[s].slot_mode
             names = self._layout_names(s)
@@ -714,7 +792,9 @@ class GroundStation:
                  arm: bool = False, log: SessionLog | None = None,
                  log_clock: Callable[[], float] | None = None, console: bool = True,
                  operator_sees: Callable[[], dict[int, Pose]] | None = None,
-                 strict: bool | None = None):
+                 strict: bool | None = None, video: bool = True,
+                 video_max_bytes: int = DEFAULT_VIDEO_MAX_BYTES,
+                 session_info: dict | None = None):
         from groundstation.link import Link  # pymavlink import kept out of Pipeline users
 
         self.cfg = cfg
@@ -722,9 +802,23 @@ class GroundStation:
         self.operator = operator or ManualInput()
         self.clock = clock
         self.t0 = clock()
+        self.t0_unix = time.time()         # the session's start on the wall clock
+        self._tick_now = 0.0               # the time of the tick under way (or the last one)
         self.log = log if log is not None else (SessionLog(log_dir) if log_dir is not None
                                                 else None)
-        self.log_clock = log_clock         # Unix seconds for log stamps (None: the wall clock)
+        # Unix seconds for log stamps; None: the session's start on the wall clock plus the
+        # time of the tick that logs it (replay reads the session time back from a stamp)
+        self.log_clock = log_clock
+        # the cameras' received JPEGs beside the tlog (recording.py), when this station makes
+        # its cameras and keeps a log: `blimp-gs fly` (--no-video: none)
+        self.video = (VideoRecorder(self.log.folder / "video", self.t0, video_max_bytes)
+                      if video and self.log is not None and cameras is None
+                      and self.log.frames_path is not None else None)
+        if self.log is not None and self.log.frames_path is not None:
+            info = {"t0_unix": self.t0_unix, "source": cfg.source,
+                    "blimps": list(cfg.order), "video": self.video is not None,
+                    **(session_info or {})}
+            (self.log.folder / SESSION_INFO).write_text(json.dumps(info, indent=1) + "\n")
         self.console = console             # notices also go to stderr
         self.operator_sees = operator_sees or dict
         self.estimates = (EstimateRecorder(mavlink_dialect.load(), cfg.gcs_sysid)
@@ -737,7 +831,8 @@ class GroundStation:
             if link.on_bytes is None:
                 link.on_bytes = on_bytes
         self.cameras = cameras if cameras is not None else {
-            b.sysid: CameraReader(b.camera, clock=clock) for b in cfg.blimps}
+            b.sysid: CameraReader(b.camera, clock=clock, recorder=self.video, observer=b.sysid)
+            for b in cfg.blimps}
         self._frame_seq: dict[int, int] = {}
         self._setpoint_seq = {b.sysid: 0 for b in cfg.blimps}
         self._opening: set[int] = set()
@@ -779,6 +874,7 @@ class GroundStation:
     def tick(self, now: float | None = None) -> None:
         """One step of the whole schedule at session time `now` (default: now())."""
         now = self.now() if now is None else now
+        self._tick_now = now
         for sysid, link in self.links.items():
             if sysid not in self._opening and link.needs_reopen(now):
                 self._reopen(sysid, link, now)
@@ -821,6 +917,8 @@ class GroundStation:
             self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
             if self.log:
                 self.log.flush()
+            if self.video is not None:
+                self.video.flush()
         if self.estimates is not None:     # every control step: leader, eqs 1-3, layout, modes
             for packet in self.estimates.packets(self.pipeline, now, _ms(now)):
                 self._log_packet(packet)
@@ -1019,7 +1117,8 @@ class GroundStation:
 
     def _log_packet(self, data: bytes) -> None:
         if self.log is not None:
-            self.log.packet(data, self.log_clock() if self.log_clock is not None else None)
+            self.log.packet(data, self.log_clock() if self.log_clock is not None
+                            else self.t0_unix + self._tick_now)
 
     # -- frames ----------------------------------------------------------------------------------
 
@@ -1101,6 +1200,8 @@ class GroundStation:
                 cam.stop()
         for link in self.links.values():
             link.close()
+        if self.video is not None:
+            self.video.close()
         if self.log:
             self.log.close()
 

@@ -42,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
                      "instead of the swarm file's signing_key_hex)")
     _port_args(fly, "with --sitl: ")
     _ui_args(fly)
+    _video_args(fly)
     demo = sub.add_parser("demo", help="a simulated swarm (blimp-sitl run) with the operator UI")
     demo.add_argument("--blimps", type=int, default=3)
     demo.add_argument("--duration", type=float, default=None, metavar="S")
@@ -57,6 +58,7 @@ def _parser() -> argparse.ArgumentParser:
                       "(default: %(default)s)")
     _port_args(demo)
     _ui_args(demo, default_on=True)
+    _video_args(demo)
     cal = sub.add_parser("calibrate", help="focal length from a blimp at a known distance")
     cal.add_argument("--camera", required=True, help="camera: device index, URL or file")
     cal.add_argument("--distance", type=float, required=True, metavar="D0",
@@ -131,6 +133,14 @@ def _port_args(p: argparse.ArgumentParser, when: str = "") -> None:
                    help=f"{when}blimp k's camera at http://127.0.0.1:base+k/stream.mjpg")
 
 
+def _video_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-video", action="store_true",
+                   help="do not record the cameras' video beside the session's tlog")
+    p.add_argument("--video-max-mb", type=float, default=1024.0, metavar="MB",
+                   help="keep at most this much video per session: the oldest segments go "
+                        "first (default %(default)g)")
+
+
 def _ui_args(p: argparse.ArgumentParser, default_on: bool = False) -> None:
     if not default_on:
         p.add_argument("--ui", action="store_true", help="serve the operator UI")
@@ -155,14 +165,21 @@ def _fly(args) -> int:
     except (ConfigError, ValueError, OSError) as exc:
         print(f"blimp-gs: {exc}", file=sys.stderr)
         return 2
-    return _run(cfg, args, ui=args.ui, arm=args.arm)
+    info = ({"swarm": str(Path(args.swarm).resolve())} if args.swarm
+            else {"sitl": args.sitl, "livery": args.livery})
+    return _run(cfg, args, ui=args.ui, arm=args.arm, info=info)
 
 
-def _run(cfg, args, ui: bool, arm: bool) -> int:
+def _run(cfg, args, ui: bool, arm: bool, info: dict | None = None) -> int:
     from groundstation.app import GroundStation
 
+    if not args.video_max_mb > 0:
+        print(f"blimp-gs: --video-max-mb must be above 0, got {args.video_max_mb:g}",
+              file=sys.stderr)
+        return 2
     folder = Path(args.log_dir) / time.strftime("%Y%m%d-%H%M%S")
-    gs = GroundStation(cfg, log_dir=folder, arm=arm)
+    gs = GroundStation(cfg, log_dir=folder, arm=arm, video=not args.no_video,
+                       video_max_bytes=int(args.video_max_mb * (1 << 20)), session_info=info)
     print(f"blimp-gs: flying {len(cfg.blimps)} blimps from {cfg.source}; leader "
           f"{cfg.initial_leader}; logs in {folder}", flush=True)
     for b in cfg.blimps:
@@ -184,6 +201,14 @@ def _run(cfg, args, ui: bool, arm: bool) -> int:
         stats = gs.stats
     print(f"blimp-gs: {stats.frames} frames, {stats.messages} messages, "
           f"{stats.control_steps} control steps, {stats.errors} errors")
+    if gs.video is not None:
+        v, minutes = gs.video, max(gs.now(), 1e-9) / 60.0
+        print(f"blimp-gs: video {v.frames} frames, {v.bytes_written / 1e6:.1f} MB "
+              f"({v.bytes_written / 1e6 / minutes:.1f} MB per minute), "
+              f"{v.deleted_segments} old segments deleted for the cap, in {v.folder}")
+        for sysid, cam in gs.cameras.items():
+            if getattr(cam, "record_error", None):
+                print(f"blimp-gs: blimp {sysid}: {cam.record_error}", file=sys.stderr)
     return 0
 
 
@@ -304,7 +329,8 @@ def _demo(args) -> int:
         cfg = sitl_config(args.blimps, tinted=True, signing_key=key,
                           mavlink_port_base=args.mavlink_port_base,
                           video_port_base=args.video_port_base)
-        return _run(cfg, args, ui=True, arm=True)
+        return _run(cfg, args, ui=True, arm=True,
+                    info={"sitl": args.blimps, "livery": "tinted"})
     finally:
         sim.stop()
 

@@ -190,12 +190,41 @@ def build_parser() -> argparse.ArgumentParser:
                         "<name>.truth.csv beside it, else truth.csv)")
     m.add_argument("--json", action="store_true", help="machine-readable JSON")
     m.set_defaults(func=cmd_metrics)
+
+    r = sub.add_parser("replay", help="re-run vision, estimation and the swarm layout over a "
+                       "session recorded by `blimp-gs fly` (its tlog, frames and video), "
+                       "faster than real time; compare with what was logged live")
+    r.add_argument("session", help="the session folder (logs/<date-time>/)")
+    r.add_argument("-o", "--out", default=None,
+                   help="folder for replay.tlog and frames.jsonl (default: SESSION/replay)")
+    r.add_argument("--swarm", default=None, metavar="FILE",
+                   help="the swarm file (default: the one session.json names)")
+    r.add_argument("--json", action="store_true", help="machine-readable JSON")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    r.set_defaults(func=cmd_replay)
     return p
+
+
+def cmd_replay(args) -> int:
+    from groundstation.config import ConfigError
+    from tools.blimp_log.replay import ReplayError, replay
+
+    if not os.path.isdir(args.session):
+        sys.stderr.write(f"blimp-log: {args.session}: no such folder\n")
+        return EXIT_NOT_TLOG
+    try:
+        report = replay(args.session, args.out, args.swarm,
+                        progress=progress_printer(args.quiet, force=True))
+    except (ReplayError, ConfigError, FileNotFoundError) as exc:
+        sys.stderr.write(f"blimp-log: {exc}\n")
+        return EXIT_NOT_TLOG
+    print(json.dumps(report.as_dict(), indent=1) if args.json else report.text())
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if not os.path.isfile(args.log):
+    if hasattr(args, "log") and not os.path.isfile(args.log):
         sys.stderr.write(f"blimp-log: {args.log}: no such file\n")
         return EXIT_NOT_TLOG
     try:
