@@ -54,6 +54,7 @@ SESSION_INFO = "session.json"   # a session folder's start time and swarm (blimp
 DEFAULT_VIDEO_MAX_BYTES = 1 << 30
 BAD_FRAME: list = []       # Pipeline.detect's answer for a frame OpenCV cannot take (by identity)
 CAMERA_LOST_S = 2.0
+CAMERA_JOIN_S = 1.0       # at shutdown, each camera thread gets this long to leave its read
 CAMERA_FROZEN_S = 1.0     # byte-identical frames for longer than this: a frozen camera
 FROZEN_SAMPLE_STRIDE = 8  # frames are compared on every 8th row and column (1/64 of the pixels)
 LINK_LOST_S = 3.0
@@ -524,7 +525,7 @@ class CameraReader(threading.Thread):
         self.timeout_ms = timeout_ms
         self._lock = threading.Lock()
         self._latest: tuple[int, float, np.ndarray] | None = None
-        self._stop = threading.Event()
+        self._stopping = threading.Event()
         self.seq = 0
         self.opened = False
         self.failures = 0
@@ -562,20 +563,20 @@ class CameraReader(threading.Thread):
         return frame
 
     def run(self) -> None:
-        while not self._stop.is_set():
+        while not self._stopping.is_set():
             cap = self._open()
             self.opened = cap.isOpened()
             if not self.opened:
                 self.failures += 1
                 cap.release()
-                self._stop.wait(self.retry_s)
+                self._stopping.wait(self.retry_s)
                 continue
             pace = 0.0
             if isinstance(self.source, str) and Path(self.source).is_file():
                 fps = cap.get(cv2.CAP_PROP_FPS)
                 pace = 1.0 / fps if fps and fps > 0 else 1.0 / 30
             raw = self._raw()
-            while not self._stop.is_set():
+            while not self._stopping.is_set():
                 ok, data = cap.read()
                 if not ok or data is None:
                     break
@@ -589,20 +590,20 @@ class CameraReader(threading.Thread):
                     self.seq += 1
                     self._latest = (self.seq, captured, frame)
                 if pace:
-                    self._stop.wait(pace)
+                    self._stopping.wait(pace)
             cap.release()
             self.opened = False
             if raw and not self._raw():
                 continue                            # reopen at once, decoded
             self.failures += 1
-            self._stop.wait(self.retry_s)
+            self._stopping.wait(self.retry_s)
 
     def latest(self) -> tuple[int, float, np.ndarray] | None:
         with self._lock:
             return self._latest
 
     def stop(self) -> None:
-        self._stop.set()
+        self._stopping.set()
 
 
 class SessionLog:
@@ -1198,6 +1199,9 @@ class GroundStation:
         for cam in self.cameras.values():
             if hasattr(cam, "stop"):
                 cam.stop()
+        for cam in self.cameras.values():     # out of OpenCV before the interpreter exits
+            if isinstance(cam, threading.Thread) and cam.is_alive():
+                cam.join(timeout=CAMERA_JOIN_S)
         for link in self.links.values():
             link.close()
         if self.video is not None:

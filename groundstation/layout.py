@@ -155,6 +155,7 @@ class SwarmLayout:
         n = NB * len(self.order)
         self.ekf = ExtendedKalmanFilter(dim_x=n, dim_z=2)
         self._transitions: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}   # (dt, ref)
+        self._plans: dict[int, tuple] = {}          # ref -> _transition_plan()
         self.ekf.x = np.zeros((n, 1))
         P = np.zeros((n, n))
         for s in self.order:
@@ -283,26 +284,47 @@ class SwarmLayout:
         noise), positions relative to the reference's: p_k += (v_k - v_ref) dt; each offset
         drifts at a rate that walks. The reference's position and offset stay zero."""
         n = NB * len(self.order)
-        F, Q_abs, A = np.eye(n), np.zeros((n, n)), np.eye(n)
+        plan = self._plans.get(self.ref)
+        if plan is None:
+            plan = self._plans[self.ref] = self._transition_plan()
+        (f_plus, f_minus), (q_rows, q_cols, qb_rows, qb_cols), A = plan
+        F, Q_abs = np.eye(n), np.zeros((n, n))
         q = Q_discrete_white_noise(2, dt, self.p.accel_sigma_m_s2**2)
         qb = Q_discrete_white_noise(2, dt, self.p.drift_walk_rad2_s3)
         qb[0, 0] += self.p.offset_walk_rad2_s * dt
+        F[f_plus] = dt
+        F[f_minus] = -dt
+        Q_abs[q_rows, q_cols] = np.tile(q.ravel(), len(q_rows) // 4)
+        Q_abs[qb_rows, qb_cols] = np.tile(qb.ravel(), len(qb_rows) // 4)
+        return F, A @ Q_abs @ A.T
+
+    def _transition_plan(self):
+        """Where _transition puts dt, -dt, q and qb for the current reference (fixed while the
+        reference is), and the projection A: built once per reference, not per interval."""
+        n = NB * len(self.order)
+        A = np.eye(n)
+        plus, minus, q_rc, qb_rc = [], [], [], []
         r = NB * self.index[self.ref]
         for s in self.order:
             a = NB * self.index[s]
             for axis in (0, 1):
-                ix = [a + axis, a + 2 + axis]
-                Q_abs[np.ix_(ix, ix)] = q
+                ix = (a + axis, a + 2 + axis)
+                q_rc += [(i, j) for i in ix for j in ix]
                 if s != self.ref:
-                    F[a + axis, a + 2 + axis] = dt
-                    F[a + axis, r + 2 + axis] = -dt
+                    plus.append((a + axis, a + 2 + axis))
+                    minus.append((a + axis, r + 2 + axis))
                     A[a + axis, r + axis] = -1.0
             if s != self.ref:
-                F[a + 4, a + 5] = dt
-                Q_abs[a + 4:a + 6, a + 4:a + 6] = qb
+                plus.append((a + 4, a + 5))
+                qb_rc += [(i, j) for i in (a + 4, a + 5) for j in (a + 4, a + 5)]
         for k in (0, 1, 4, 5):
             A[r + k, :] = 0.0            # the reference's own position and offset: zero
-        return F, A @ Q_abs @ A.T
+
+        def cells(pairs):
+            return (np.array([p[0] for p in pairs], int), np.array([p[1] for p in pairs], int))
+        q_rows, q_cols = cells(q_rc)
+        qb_rows, qb_cols = cells(qb_rc)
+        return (cells(plus), cells(minus)), (q_rows, q_cols, qb_rows, qb_cols), A
 
     def _yaw(self, sysid: int, t_s: float) -> float | None:
         return self.yaws[sysid].yaw_at(t_s, self.p.telemetry_extrapolate_s)

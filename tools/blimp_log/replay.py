@@ -124,6 +124,7 @@ def replay(session: str | Path, out: str | Path | None = None, swarm: str | None
     )
     from groundstation.recording import VideoReader
 
+    wall0 = time.perf_counter()
     session = Path(session)
     need = [session / SESSION_INFO, session / "session.tlog", session / "frames.jsonl"]
     missing = [p.name for p in need if not p.is_file()]
@@ -148,12 +149,12 @@ def replay(session: str | Path, out: str | Path | None = None, swarm: str | None
     recorder = EstimateRecorder(dialect, cfg.gcs_sysid)
     report = ReplayReport(frames=len(frames))
     report.video_bytes = sum(len(f.jpeg) for f in video.values() if f.jpeg is not None)
-    wall0 = time.perf_counter()
     k = 0
     recorded = [video.get((int(line["observer"]), int(line["seq"]))) for line in frames]
 
     def work(rec):
-        """Decode and detect, off the main thread (one worker: each detector in one thread)."""
+        """Decode and detect, off the main thread: one worker, so that each detector stays in one
+        thread (more workers measured slower on two cores: the detectors hold the GIL)."""
         if rec is None or rec.jpeg is None:
             return None, None
         img = cv2.imdecode(np.frombuffer(rec.jpeg, np.uint8), cv2.IMREAD_COLOR)
