@@ -271,3 +271,41 @@ def test_a_clipped_bearing_keeps_a_known_layout_but_cannot_pin_it():
                                          clipped=True)])
     after = lay.estimate(t)[2]
     assert math.hypot(after.x_m - want[0], after.y_m - want[1]) < 0.2
+
+
+@pytest.mark.parametrize("ref", [1, 3])
+def test_the_transition_is_constant_velocity_relative_to_the_reference(ref):
+    """_transition(dt) (built from a per-reference plan of cells): each blimp's position moves
+    by (its velocity - the reference's) dt and its heading offset by its rate dt, while the
+    reference's own position and offset stay zero; the process noise is filterpy's discrete
+    white noise per axis, projected the same way. Checked cell by cell against that definition,
+    after a switch of reference as well."""
+    import numpy as np
+    from filterpy.common import Q_discrete_white_noise
+
+    from groundstation.layout import NB
+
+    lay = layout((1, 2, 3, 4))
+    lay.set_leader(ref)
+    for dt in (0.001, 1 / 30, 0.05, 0.37):
+        F, Q = lay._transition(dt)
+        n = NB * 4
+        want_f, q_abs, a = np.eye(n), np.zeros((n, n)), np.eye(n)
+        r = NB * lay.index[ref]
+        q = Q_discrete_white_noise(2, dt, lay.p.accel_sigma_m_s2 ** 2)
+        qb = Q_discrete_white_noise(2, dt, lay.p.drift_walk_rad2_s3)
+        qb[0, 0] += lay.p.offset_walk_rad2_s * dt
+        for s in (1, 2, 3, 4):
+            b = NB * lay.index[s]
+            for axis in (0, 1):
+                p, v = b + axis, b + 2 + axis
+                q_abs[p, p], q_abs[p, v], q_abs[v, p], q_abs[v, v] = q.ravel()
+                if s != ref:
+                    want_f[p, v], want_f[p, r + 2 + axis], a[p, r + axis] = dt, -dt, -1.0
+            if s != ref:
+                want_f[b + 4, b + 5] = dt
+                q_abs[b + 4:b + 6, b + 4:b + 6] = qb
+        for k in (0, 1, 4, 5):
+            a[r + k, :] = 0.0
+        assert np.array_equal(F, want_f)
+        assert np.array_equal(Q, a @ q_abs @ a.T)
