@@ -35,6 +35,7 @@ from groundstation.control import (
 from groundstation.estimate import Tracker, TrackEstimate, TrackParams
 from groundstation.events import AlertCleared, AlertRaised, EventStream
 from groundstation.layout import LayoutEstimate, SwarmLayout
+from groundstation.lens import undistort_detection
 from groundstation.pilot import (
     ManualInput,
     OperatorCommand,
@@ -123,6 +124,8 @@ class Pipeline:
         params = track_params or TrackParams(bridge_s=f.track_bridge_s)
         self.detectors = {b.sysid: BlimpDetector(targets_for(b.sysid, cfg.blimps))
                           for b in cfg.blimps}
+        # cameras whose lens distorts: their detections are undistorted before eqs 1-3
+        self._lenses = {b.sysid: b.calibration for b in cfg.blimps if b.calibration.distorted}
         self.trackers = {b.sysid: Tracker(b.sysid, b.calibration,
                                           [o.sysid for o in cfg.blimps if o.sysid != b.sysid],
                                           params)
@@ -177,7 +180,8 @@ class Pipeline:
             if made is BAD_FRAME:
                 st.bad_frames += 1
             else:
-                dets = made
+                lens = self._lenses.get(observer)
+                dets = made if lens is None else [undistort_detection(d, lens) for d in made]
         tel = st.telemetry
         yaw_rate = tel.yaw_rate_rad_s if tel is not None and t_s - tel.t_s < TELEMETRY_STALE_S \
             else 0.0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import sys
 import time
 from pathlib import Path
@@ -59,10 +60,23 @@ def _parser() -> argparse.ArgumentParser:
     _port_args(demo)
     _ui_args(demo, default_on=True)
     _video_args(demo)
-    cal = sub.add_parser("calibrate", help="focal length from a blimp at a known distance")
+    cal = sub.add_parser("calibrate", help="focal length from a blimp at a known distance; "
+                         "or, with --chessboard, the lens (focal length, principal point, "
+                         "distortion) from a printed chessboard")
     cal.add_argument("--camera", required=True, help="camera: device index, URL or file")
-    cal.add_argument("--distance", type=float, required=True, metavar="D0",
+    cal.add_argument("--distance", type=float, metavar="D0",
                      help="distance from the camera to the blimp's centre [m]")
+    cal.add_argument("--chessboard", metavar="COLSxROWS",
+                     help="calibrate the lens on a chessboard of this many inner corners "
+                          "(e.g. 9x6; blimp-sitl chessboard makes a simulated one)")
+    cal.add_argument("--square", type=float, default=0.04, metavar="M",
+                     help="with --chessboard: the squares' side [m] (default 0.04)")
+    cal.add_argument("--every", type=float, default=0.0, metavar="S",
+                     help="with --chessboard: take a frame at most every S seconds (a live "
+                          "camera: move the board between them; default: every frame)")
+    cal.add_argument("--write", action="store_true",
+                     help="with --chessboard, --swarm and --target: write the calibration "
+                          "into that blimp's [blimp.calibration] (the old file kept as .bak)")
     cal.add_argument("--swarm", metavar="FILE", help="take the blimp's identity and L0 from "
                      "this swarm file (with --target)")
     cal.add_argument("--target", type=int, metavar="SYSID", help="the blimp at d0 (--swarm)")
@@ -335,10 +349,83 @@ def _demo(args) -> int:
         sim.stop()
 
 
+def _frames_from(camera: str, count: int, timeout_s: float, every_s: float = 0.0):
+    """Up to `count` distinct frames of a camera (device, URL or file), at most one every
+    every_s seconds, within timeout_s."""
+    from groundstation.app import CameraReader
+
+    reader = CameraReader(camera)
+    reader.start()
+    out, last, taken = [], 0, -math.inf
+    deadline = time.monotonic() + timeout_s
+    try:
+        while len(out) < count and time.monotonic() < deadline:
+            got = reader.latest()
+            if got is None or got[0] == last:
+                if not reader.is_alive():
+                    break
+                time.sleep(0.01)
+                continue
+            last, _, frame = got
+            if time.monotonic() - taken >= every_s:
+                taken = time.monotonic()
+                out.append(frame)
+    finally:
+        reader.stop()
+    return out
+
+
+def _calibrate_chessboard(args) -> int:
+    from groundstation.lens import calibrate_chessboard, calibration_toml, write_calibration
+
+    try:
+        cols, rows = (int(v) for v in args.chessboard.lower().split("x"))
+    except ValueError:
+        print(f"blimp-gs calibrate: --chessboard takes COLSxROWS inner corners (e.g. 9x6), "
+              f"got {args.chessboard!r}", file=sys.stderr)
+        return 2
+    if args.write and not (args.swarm and args.target):
+        print("blimp-gs calibrate: --write needs --swarm FILE and --target SYSID",
+              file=sys.stderr)
+        return 2
+    frames = _frames_from(args.camera, args.frames, args.timeout, args.every)
+    if not frames:
+        print(f"blimp-gs calibrate: no frames from {args.camera}", file=sys.stderr)
+        return 1
+    try:
+        result = calibrate_chessboard(frames, (cols, rows), args.square)
+    except ValueError as exc:
+        print(f"blimp-gs calibrate: {exc}", file=sys.stderr)
+        return 1
+    c = result.calibration
+    print(f"lens: {result.frames_used} of {result.frames_seen} frames with the whole board; "
+          f"reprojection RMS {result.rms_px:.3f} px; f = {c.focal_px:.2f} px, principal point "
+          f"({c.principal_point_px[0]:.2f}, {c.principal_point_px[1]:.2f}), distortion "
+          f"{', '.join(f'{k:.5g}' for k in c.distortion)}")
+    if args.write:
+        try:
+            write_calibration(args.swarm, args.target, c)
+        except (ValueError, ConfigError, OSError) as exc:
+            print(f"blimp-gs calibrate: {exc}", file=sys.stderr)
+            return 1
+        print(f"written into blimp {args.target}'s calibration in {args.swarm} (the old file "
+              f"is {args.swarm}.bak)")
+    else:
+        print(calibration_toml(c), end="")
+    return 0
+
+
 def _calibrate(args) -> int:
     from groundstation.app import CameraReader
     from groundstation.estimate import calibrate
     from groundstation.vision import BlimpDetector, Target
+
+    if args.chessboard:
+        return _calibrate_chessboard(args)
+    if args.distance is None:
+        print("blimp-gs calibrate: give --distance D0 (a blimp at a known distance) or "
+              "--chessboard COLSxROWS (the lens)", file=sys.stderr)
+        return 2
 
     hue = None
     if args.hue:

@@ -165,10 +165,17 @@ class Calibration:
     focal_px: float
     principal_point_px: tuple[float, float]
     image_size_px: tuple[int, int] = DEFAULT_IMAGE_SIZE_PX
+    # lens distortion, OpenCV's (k1, k2, p1, p2[, k3]) from `blimp-gs calibrate --chessboard`;
+    # () for a pinhole. Detections are undistorted (groundstation/lens.py) before eqs 1-3
+    distortion: tuple[float, ...] = ()
 
     @property
     def hfov_rad(self) -> float:
         return 2.0 * math.atan(self.image_size_px[0] / 2.0 / self.focal_px)
+
+    @property
+    def distorted(self) -> bool:
+        return any(c != 0.0 for c in self.distortion)
 
 
 def focal_from_fov(image_width_px: int, hfov_rad: float) -> float:
@@ -434,7 +441,8 @@ class _Reader:
 
     def calibration(self, data: Any, path: tuple, l0_m: float) -> Calibration:
         data = self.table(data, path, {"d0_m", "l0_f_px", "focal_px", "principal_point_px",
-                                       "image_size_px"})
+                                       "image_size_px", "distortion"})
+        distortion = self.distortion(data, path)
         size = DEFAULT_IMAGE_SIZE_PX
         if "image_size_px" in data:
             size = self.pair(data, path, "image_size_px", integer=True)
@@ -456,7 +464,23 @@ class _Reader:
             focal = d0 * l0f / l0_m  # eq (1)
         else:
             focal = focal_from_fov(size[0], DEFAULT_HFOV_RAD)
-        return Calibration(focal, centre, size)
+        return Calibration(focal, centre, size, distortion)
+
+    def distortion(self, data: dict, path: tuple) -> tuple[float, ...]:
+        """`distortion = [k1, k2, p1, p2]` or `[k1, k2, p1, p2, k3]`: finite, |c| <= 10."""
+        if "distortion" not in data:
+            return ()
+        value = data["distortion"]
+        where = path + ("distortion",)
+        if (not isinstance(value, list) or len(value) not in (4, 5)
+                or not all(isinstance(c, int | float) and not isinstance(c, bool)
+                           for c in value)):
+            raise self.fail(where, "must be 4 or 5 numbers: [k1, k2, p1, p2] or "
+                                   "[k1, k2, p1, p2, k3] (blimp-gs calibrate --chessboard)")
+        out = tuple(float(c) for c in value)
+        if not all(math.isfinite(c) and abs(c) <= 10.0 for c in out):
+            raise self.fail(where, f"must be finite and within +-10, got {list(out)}")
+        return out
 
     def blimp(self, data: Any, path: tuple) -> BlimpConfig:
         data = self.table(data, path, {"sysid", "mavlink", "camera", "identity", "l0_m",

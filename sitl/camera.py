@@ -11,6 +11,9 @@ byte, again and again); a faulted camera is not rendered, so the others' noise s
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -20,6 +23,10 @@ from sitl.params import CameraParams
 _SHIFT = 4                      # cv2 sub-pixel bits for drawing
 _SCALE = float(1 << _SHIFT)
 _BAND_SEGMENTS = 48
+# a distorting lens's pinhole canvas has this many pixels per output pixel: the remap samples
+# it point-wise, as the pinhole renderer draws, without the 1-px blur of sampling a canvas of
+# the output's own scale (that blur read as a 1.3 % shorter range, measured)
+LENS_SUPERSAMPLE = 2
 NOISE_MAX = 15                  # image noise is clipped to +-15 levels
 FAULTS = ("stop", "freeze")     # stop: no new frames; freeze: the last image again and again
 # camera = PERM @ body: camera x right = body y, y down = body z, z forward = body x.
@@ -31,12 +38,19 @@ def _safe(bgr) -> tuple[int, int, int]:
 
 
 class Cameras:
-    """The cameras of N blimps (one image buffer each, BGR uint8)."""
+    """The cameras of N blimps (one image buffer each, BGR uint8). A lens with distortion
+    (CameraParams.distortion) renders the pinhole image on a canvas large enough for every ray
+    the lens takes in, then maps it through OpenCV's distortion model (lens_maps, cv2.remap)
+    before the noise: the same model cv2.calibrateCamera fits and cv2.undistortPoints inverts."""
 
     def __init__(self, params: CameraParams, n: int, rng: np.random.Generator,
                  sysids: list[int] | None = None, livery: str = "band"):
         if livery not in ("band", "tinted"):
             raise ValueError(f"livery must be 'band' or 'tinted', got {livery!r}")
+        self.canvas: Cameras | None = None
+        if params.distorted:
+            self.maps, canvas = lens_maps(params)
+            self.canvas = Cameras(canvas, n, np.random.default_rng(0), sysids, livery)
         self.params = params
         self.n = n
         self.livery = livery
@@ -231,6 +245,9 @@ class Cameras:
 
     def render(self, p: np.ndarray, rot: np.ndarray, which: list[int] | None = None) -> None:
         """Render the frames of every camera (or those in `which`) for the given poses."""
+        if self.canvas is not None:
+            self._render_through_lens(p, rot, which)
+            return
         centres, w2c = self.camera_poses(p, rot)
         obs, tgt, t, r_ct, _ = self._pair_geometry(p, rot, centres, w2c)
         w, h = self.params.width_px, self.params.height_px
@@ -272,3 +289,55 @@ class Cameras:
                 dy, dx = divmod(rest, pad)
                 np.add(img, self._noise[b, dy:dy + h, dx:dx + w], out=img)
         self.frame_index += 1
+
+    def _render_through_lens(self, p: np.ndarray, rot: np.ndarray,
+                             which: list[int] | None) -> None:
+        self.canvas.faults = self.faults
+        self.canvas.render(p, rot, which)
+        h, w = self.params.height_px, self.params.width_px
+        pad = self._noise_pad
+        picks = self.rng.integers(0, len(self._noise) * pad * pad, self.n).tolist()
+        for k in (range(self.n) if which is None else which):
+            if k in self.faults:
+                continue
+            img = self.frames[k]
+            cv2.remap(self.canvas.frames[k], *self.maps, cv2.INTER_LINEAR, dst=img)
+            if self.params.noise_sigma > 0:
+                b, rest = divmod(picks[k], pad * pad)
+                dy, dx = divmod(rest, pad)
+                np.add(img, self._noise[b, dy:dy + h, dx:dx + w], out=img)
+        self.frame_index += 1
+
+
+def camera_matrix(params: CameraParams) -> np.ndarray:
+    """The pinhole's intrinsics, principal point (W/2, H/2) with pixel edges at integers."""
+    f = params.focal_px
+    return np.array([[f, 0.0, params.width_px / 2.0], [0.0, f, params.height_px / 2.0],
+                     [0.0, 0.0, 1.0]])
+
+
+def undistort_normalized(pts_px: np.ndarray, params: CameraParams) -> np.ndarray:
+    """(K, 2) image points (edges at integers) of the lens -> (K, 2) normalised pinhole
+    coordinates x / z, y / z (OpenCV's iterative inverse, run to convergence)."""
+    pts = np.asarray(pts_px, np.float64).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    return cv2.undistortPointsIter(pts, camera_matrix(params), np.array(params.distortion,
+                                   np.float64), None, None, crit).reshape(-1, 2)
+
+
+def lens_maps(params: CameraParams) -> tuple[tuple[np.ndarray, np.ndarray], CameraParams]:
+    """For a distorting lens: the remap tables from its image to a pinhole canvas of
+    LENS_SUPERSAMPLE times its focal length, and that canvas's CameraParams (no distortion, no
+    noise, wide enough for the rays of every pixel of the lens's image, a 2 px margin). Pixel
+    (i, j) of the lens's image shows the ray through its centre (i + 0.5, j + 0.5)."""
+    w, h = params.width_px, params.height_px
+    f = params.focal_px * LENS_SUPERSAMPLE
+    jj, ii = np.mgrid[0:h, 0:w]
+    xy = undistort_normalized(np.column_stack([ii.ravel() + 0.5, jj.ravel() + 0.5]), params)
+    half_w = int(np.ceil(f * np.abs(xy[:, 0]).max())) + 2
+    half_h = int(np.ceil(f * np.abs(xy[:, 1]).max())) + 2
+    canvas = replace(params, width_px=2 * half_w, height_px=2 * half_h,
+                     hfov_rad=2.0 * math.atan(half_w / f), distortion=(), noise_sigma=0.0)
+    map_x = (f * xy[:, 0] + half_w - 0.5).astype(np.float32).reshape(h, w)
+    map_y = (f * xy[:, 1] + half_h - 0.5).astype(np.float32).reshape(h, w)
+    return (map_x, map_y), canvas

@@ -29,7 +29,7 @@ import numpy as np
 
 from sitl.clock import Clock, parse_speedup
 from sitl.firmware import FirmwareMissing
-from sitl.params import RADIO_PRESETS, ROOM_PRESETS
+from sitl.params import LENS_PRESETS, RADIO_PRESETS, ROOM_PRESETS, lens_preset
 from sitl.scenarios import SCENARIOS
 from sitl.world import World
 
@@ -303,12 +303,24 @@ class WiredPtys:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="blimp-sitl", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
+    board = sub.add_parser("chessboard", help="a video of a chessboard through a simulated "
+                           "lens, for blimp-gs calibrate --chessboard")
+    board.add_argument("--lens", default="wide120", choices=sorted(LENS_PRESETS))
+    board.add_argument("--frames", type=int, default=40, help="board poses (default 40)")
+    board.add_argument("--pattern", default="9x6", help="inner corners, COLSxROWS")
+    board.add_argument("--square", type=float, default=0.04, metavar="M",
+                       help="the squares' side [m] (default 0.04)")
+    board.add_argument("--seed", type=int, default=1)
+    board.add_argument("--out", default="chessboard.avi", help="the MJPEG AVI to write")
     run = sub.add_parser("run", help="run a simulated swarm with UDP MAVLink and MJPEG endpoints")
     run.add_argument("--blimps", type=int, default=3, help="number of blimps (1..12)")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--scenario", default="line", choices=sorted(SCENARIOS))
     run.add_argument("--speedup", default="1", help="X simulated seconds per wall second, or max")
     run.add_argument("--radio", default="wifi", choices=sorted(RADIO_PRESETS))
+    run.add_argument("--lens", default="pinhole", choices=sorted(LENS_PRESETS),
+                     help="the cameras' lens (pinhole: 320 x 240, 70 deg; wide120: 640 x 480, "
+                          "about 121 deg with barrel distortion; docs/sitl.md)")
     run.add_argument("--room", default="lab", choices=sorted(ROOM_PRESETS),
                      help="the room (lab: 12 x 8 x 3 m; hall: 30 x 20 x 6 m)")
     run.add_argument("--livery", default="tinted", choices=["tinted", "band"],
@@ -351,7 +363,7 @@ def run(args) -> int:
         print("blimp-sitl: the flashed image in QEMU is `blimp-flash hil --blimps N` now "
               "(docs/board.md)", file=sys.stderr)
         return 2
-    params = SimParams(room=ROOM_PRESETS[args.room])
+    params = SimParams(room=ROOM_PRESETS[args.room], camera=lens_preset(args.lens))
     if args.aruco:
         params = replace(params, camera=replace(params.camera, aruco=True))
     storage = Path(args.storage).resolve() if args.storage else None
@@ -434,7 +446,40 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "run":
         return run(args)
+    if args.command == "chessboard":
+        return chessboard(args)
     return 2
+
+
+def chessboard(args) -> int:
+    """`blimp-sitl chessboard`: frames of a printed chessboard through a simulated lens, as a
+    video for `blimp-gs calibrate --chessboard` (sitl/chessboard.py)."""
+    import numpy as np
+
+    from sitl.chessboard import chessboard_frames, write_video
+
+    try:
+        cols, rows = (int(v) for v in args.pattern.lower().split("x"))
+        if cols < 3 or rows < 3 or cols == rows:
+            raise ValueError
+    except ValueError:
+        print(f"blimp-sitl chessboard: --pattern takes COLSxROWS inner corners, at least 3 "
+              f"each and not square (e.g. 9x6), got {args.pattern!r}", file=sys.stderr)
+        return 2
+    if not (args.frames >= 1 and args.square > 0):
+        print("blimp-sitl chessboard: --frames >= 1 and --square > 0", file=sys.stderr)
+        return 2
+    frames = chessboard_frames(lens_preset(args.lens), args.frames,
+                               np.random.default_rng(args.seed), (cols, rows), args.square)
+    try:
+        write_video(frames, args.out)
+    except OSError as exc:
+        print(f"blimp-sitl chessboard: {exc}", file=sys.stderr)
+        return 1
+    h, w = frames[0].shape[:2]
+    print(f"blimp-sitl chessboard: {len(frames)} frames {w}x{h} of a {cols}x{rows} board "
+          f"({args.square * 1000:g} mm squares) through the {args.lens} lens in {args.out}")
+    return 0
 
 
 if __name__ == "__main__":

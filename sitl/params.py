@@ -7,7 +7,7 @@ origin at the centre of buoyancy (the envelope's centre).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 AIR_DENSITY_KG_M3 = 1.2  # indoor air at about 20 C, sea level
 
@@ -169,10 +169,36 @@ class CameraParams:
     wall_bgr: tuple[int, int, int] = (200, 205, 210)
     floor_bgr: tuple[int, int, int] = (70, 90, 110)
     aruco: bool = False                    # draw an ArUco marker (id = sysid) on each band
+    # Lens distortion, OpenCV's model and order (k1, k2, p1, p2, k3) on the pinhole of hfov_rad
+    # (which then is not the real field of view); () or zeros: an ideal pinhole
+    distortion: tuple[float, ...] = ()
 
     @property
     def focal_px(self) -> float:
         return self.width_px / 2.0 / math.tan(self.hfov_rad / 2.0)
+
+    @property
+    def distorted(self) -> bool:
+        return any(c != 0.0 for c in self.distortion)
+
+
+# Lenses (`blimp-sitl run --lens`, `blimp-sitl chessboard --lens`): "pinhole" is the default
+# camera; "wide120" a cheap wide-angle Wi-Fi camera's: f = 234 px on 640 x 480 (a 107.6 deg
+# pinhole) with barrel distortion k1 = -0.12, k2 = 0.015, 121 deg across the image's middle
+# row, the image's edge 95 px inside where the pinhole would put it (docs/sitl.md). (At 320 x
+# 240 a blimp 3 m away is 16 px tall: the range was 7.4 % off at worst, calibrated.)
+LENS_PRESETS: dict[str, dict] = {
+    "pinhole": {},
+    "wide120": {"width_px": 640, "height_px": 480, "hfov_rad": 2.0 * math.atan(320.0 / 234.0),
+                "distortion": (-0.12, 0.015, 0.0, 0.0, 0.0)},
+}
+
+
+def lens_preset(name: str, camera: CameraParams | None = None) -> CameraParams:
+    """`camera` (default CameraParams()) with the lens called `name` (LENS_PRESETS)."""
+    if name not in LENS_PRESETS:
+        raise ValueError(f"unknown lens {name!r}; known: {', '.join(sorted(LENS_PRESETS))}")
+    return replace(camera or CameraParams(), **LENS_PRESETS[name])
 
 
 @dataclass(frozen=True)
