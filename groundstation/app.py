@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -799,7 +800,7 @@ class GroundStation:
                  operator_sees: Callable[[], dict[int, Pose]] | None = None,
                  strict: bool | None = None, video: bool = True,
                  video_max_bytes: int = DEFAULT_VIDEO_MAX_BYTES,
-                 session_info: dict | None = None):
+                 session_info: dict | None = None, detect_workers: int = 0):
         from groundstation.link import Link  # pymavlink import kept out of Pipeline users
 
         self.cfg = cfg
@@ -839,6 +840,12 @@ class GroundStation:
             b.sysid: CameraReader(b.camera, clock=clock, recorder=self.video, observer=b.sysid)
             for b in cfg.blimps}
         self._frame_seq: dict[int, int] = {}
+        # detection off the event loop (issue 17): `detect_workers` threads run each camera's
+        # detector (one frame in detection per camera; OpenCV releases the GIL in its work), the
+        # tracks and layout take the result in the loop's thread; 0: detect inline (lockstep)
+        self._workers = (ThreadPoolExecutor(detect_workers, thread_name_prefix="detect")
+                         if detect_workers > 0 else None)
+        self._detecting: dict[int, tuple] | None = {} if self._workers is not None else None
         self._setpoint_seq = {b.sysid: 0 for b in cfg.blimps}
         self._opening: set[int] = set()
         self._link_said: dict[int, str | None] = {}  # the link trouble last told (note_link)
@@ -887,12 +894,18 @@ class GroundStation:
                 self.on_message(sysid, msg, now)
             self.note_link(sysid, link)
         for sysid, cam in self.cameras.items():
+            if self._detecting is not None and not self._detected(sysid, now):
+                continue                        # its last frame is still being detected
             got = cam.latest()
             if got is None or got[0] == self._frame_seq.get(sysid):
                 continue
             seq, captured, frame = got
             self._frame_seq[sysid] = seq
-            self.process_frame(sysid, seq, frame, captured - self.t0, now)
+            if self._detecting is not None and isinstance(frame, np.ndarray) and frame.ndim == 3:
+                self._detecting[sysid] = (self._workers.submit(self.pipeline.detect, sysid, frame),
+                                          seq, captured - self.t0, frame)
+            else:
+                self.process_frame(sysid, seq, frame, captured - self.t0, now)
         while self._estop_due and now >= self._estop_due[0]:
             self._estop_due.pop(0)
             self._disarm_all(force=True)
@@ -1127,17 +1140,38 @@ class GroundStation:
 
     # -- frames ----------------------------------------------------------------------------------
 
+    def _detected(self, sysid: int, now: float) -> bool:
+        """With detection workers: True when sysid's camera has no frame in detection (its
+        finished one, if any, is taken into the pipeline now, in this thread)."""
+        job = self._detecting.get(sysid)
+        if job is None:
+            return True
+        future, seq, captured_s, frame = job
+        if not future.done():
+            return False
+        del self._detecting[sysid]
+        try:
+            detected = future.result()
+        except Exception:  # noqa: BLE001 - a detector bug: counted like any frame's
+            self.stats.errors += 1
+            if self.pipeline.strict:
+                raise
+            return True
+        self.process_frame(sysid, seq, frame, captured_s, now, detected)
+        return True
+
     def process_frame(self, sysid: int, seq: int, frame: Any, captured_s: float,
-                      now: float | None = None) -> None:
+                      now: float | None = None, detected: list | None = None) -> None:
         """One frame (captured at session time captured_s; None: the camera gave none) through
         the pipeline; nothing a frame contains can raise out of here (a pipeline bug is counted,
-        and raised where the pipeline is strict)."""
+        and raised where the pipeline is strict). `detected`: its detections, made by a
+        detection worker (Pipeline.on_frame)."""
         t = self.now() if now is None else now
         try:
             if frame is not None and not (isinstance(frame, np.ndarray) and frame.ndim == 3):
                 self.stats.bad_frames += 1
                 frame = None
-            dets = self.pipeline.on_frame(sysid, captured_s, frame)
+            dets = self.pipeline.on_frame(sysid, captured_s, frame, detected)
             self.stats.frames += 1
             if self.log:
                 self.log.frame(sysid, seq, t, captured_s, dets)
@@ -1206,6 +1240,8 @@ class GroundStation:
         for cam in self.cameras.values():     # out of OpenCV before the interpreter exits
             if isinstance(cam, threading.Thread) and cam.is_alive():
                 cam.join(timeout=CAMERA_JOIN_S)
+        if self._workers is not None:
+            self._workers.shutdown(wait=True, cancel_futures=True)
         for link in self.links.values():
             link.close()
         if self.video is not None:

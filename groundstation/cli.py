@@ -148,6 +148,9 @@ def _port_args(p: argparse.ArgumentParser, when: str = "") -> None:
 
 
 def _video_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--detect-workers", type=int, default=2, metavar="N",
+                   help="threads that run the cameras' detectors outside the event loop "
+                        "(0: in the loop; default %(default)s)")
     p.add_argument("--no-video", action="store_true",
                    help="do not record the cameras' video beside the session's tlog")
     p.add_argument("--video-max-mb", type=float, default=1024.0, metavar="MB",
@@ -187,13 +190,18 @@ def _fly(args) -> int:
 def _run(cfg, args, ui: bool, arm: bool, info: dict | None = None) -> int:
     from groundstation.app import GroundStation
 
+    if not 0 <= args.detect_workers <= 64:
+        print(f"blimp-gs: --detect-workers must be in 0..64, got {args.detect_workers}",
+              file=sys.stderr)
+        return 2
     if not args.video_max_mb > 0:
         print(f"blimp-gs: --video-max-mb must be above 0, got {args.video_max_mb:g}",
               file=sys.stderr)
         return 2
     folder = Path(args.log_dir) / time.strftime("%Y%m%d-%H%M%S")
     gs = GroundStation(cfg, log_dir=folder, arm=arm, video=not args.no_video,
-                       video_max_bytes=int(args.video_max_mb * (1 << 20)), session_info=info)
+                       video_max_bytes=int(args.video_max_mb * (1 << 20)), session_info=info,
+                       detect_workers=args.detect_workers)
     print(f"blimp-gs: flying {len(cfg.blimps)} blimps from {cfg.source}; leader "
           f"{cfg.initial_leader}; logs in {folder}", flush=True)
     for b in cfg.blimps:

@@ -327,3 +327,45 @@ def test_the_pipeline_times_a_search_from_its_start():
     # blimp 2's track outlives its last frame by track_bridge_s: its search starts then
     start_2 = 6.0 + cfg.formation.track_bridge_s
     assert back[2] and back[2][0] == pytest.approx(start_2 + after, abs=0.15)
+
+
+class SteppedCamera:
+    """A camera whose newest frame the test sets."""
+
+    def __init__(self):
+        self.got = None
+
+    def latest(self):
+        return self.got
+
+
+def test_detection_workers_give_the_tracks_that_inline_detection_gives(tmp_path):
+    """`detect_workers`: each camera's detector runs in a worker thread, one frame in detection
+    per camera, and the loop takes the result into the tracks on a later tick. Fed the same
+    frames at the same capture times, the tracks and the logged detections equal those of
+    detection inside the loop (detect_workers 0)."""
+    import time
+
+    cfg = sitl_config(2)
+    frames = [leader_frame(cfg, 1.4 + 0.05 * k, 0.1 - 0.02 * k, seed=k) for k in range(8)]
+    runs = {}
+    for workers in (0, 2):
+        cam = SteppedCamera()
+        gs = GroundStation(cfg, links={}, cameras={2: cam}, detect_workers=workers,
+                           log_dir=tmp_path / f"w{workers}", console=False)
+        for k, frame in enumerate(frames):
+            cam.got = (k + 1, gs.t0 + 0.1 * k, frame)
+            gs.tick(0.1 * k)
+            # with workers the tick only hands the frame over: it is taken in on a later tick
+            assert gs.stats.frames == (k + 1 if workers == 0 else k)
+            while gs._detecting and gs._detecting.get(2):        # the worker's frame is done
+                time.sleep(0.001)
+                if gs._detecting[2][0].done():
+                    gs.tick(0.1 * k + 0.01)
+        est = gs.pipeline.estimate(2, 1, 0.8)
+        gs.shutdown()
+        lines = (tmp_path / f"w{workers}" / "frames.jsonl").read_text().splitlines()
+        runs[workers] = (est.distance_m, est.bearing_rad, [json.loads(x)["detections"]
+                                                          for x in lines])
+    assert runs[0][2] and all(runs[0][2])                          # it saw the leader
+    assert runs[2] == runs[0]
