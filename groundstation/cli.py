@@ -424,7 +424,6 @@ def _calibrate_chessboard(args) -> int:
 
 
 def _calibrate(args) -> int:
-    from groundstation.app import CameraReader
     from groundstation.estimate import calibrate
     from groundstation.vision import BlimpDetector, Target
 
@@ -454,23 +453,9 @@ def _calibrate(args) -> int:
     else:
         identity = Identity(hue_range=hue, aruco_id=args.aruco, aruco_size_m=args.aruco_size)
     detector = BlimpDetector([Target(1, identity, args.l0)])
-    reader = CameraReader(args.camera)
-    reader.start()
-    seen, last, size = [], 0, None
-    deadline = time.monotonic() + args.timeout
-    try:
-        while len(seen) < args.frames and time.monotonic() < deadline:
-            got = reader.latest()
-            if got is None or got[0] == last:
-                if not reader.is_alive():
-                    break
-                time.sleep(0.01)
-                continue
-            last, _, frame = got
-            size = frame.shape[1], frame.shape[0]
-            seen.append(detector.detect(frame))
-    finally:
-        reader.stop()
+    frames = _frames_from(args.camera, args.frames, args.timeout)
+    seen = [detector.detect(frame) for frame in frames]
+    size = (frames[-1].shape[1], frames[-1].shape[0]) if frames else None
     try:
         result = calibrate(seen, 1, args.distance, args.l0)
     except ValueError as exc:
