@@ -148,6 +148,13 @@ def test_replay_gives_the_live_detections_and_estimates(session, tmp_path):
     assert again == live
     lines = (tmp_path / "replay" / "frames.jsonl").read_text().splitlines()
     assert len(lines) == report.replayed
+    # blimp-log plot draws the replayed estimates (its follower figure reads d_ and psi_;
+    # without them it notes "no follower estimates")
+    from tests.tools.conftest import run_cli
+    from tests.tools.test_plot import plot_notes
+    res = run_cli("plot", tmp_path / "replay" / "replay.tlog", "-o", tmp_path / "plots")
+    assert res.rc == 0, res.err
+    assert plot_notes(res)["follower"] == ""
 
 
 @needs_firmware
