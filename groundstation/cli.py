@@ -17,7 +17,13 @@ import sys
 import time
 from pathlib import Path
 
-from groundstation.config import ConfigError, Identity, load_swarm, sitl_config
+from groundstation.config import (
+    ConfigError,
+    Identity,
+    load_calibration,
+    load_swarm,
+    sitl_config,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -38,6 +44,10 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--log-dir", default="logs", metavar="DIR",
                      help="session logs go to DIR/<date-time>/ (default: logs)")
     fly.add_argument("--arm", action="store_true", help="arm every blimp at start")
+    fly.add_argument("--calibration", metavar="FILE", default=None,
+                     help="with --sitl: every camera's calibration from FILE (blimp-gs "
+                          "calibrate --chessboard --out FILE), e.g. for blimp-sitl run --lens "
+                          "wide120")
     fly.add_argument("--key", metavar="FILE", default=None,
                      help="sign with the swarm key in FILE (blimp-gs keys new; for --sitl, or "
                      "instead of the swarm file's signing_key_hex)")
@@ -74,6 +84,9 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--every", type=float, default=0.0, metavar="S",
                      help="with --chessboard: take a frame at most every S seconds (a live "
                           "camera: move the board between them; default: every frame)")
+    cal.add_argument("--out", metavar="FILE",
+                     help="with --chessboard: also write the calibration to FILE, a "
+                          "[calibration] table (for blimp-gs fly --sitl N --calibration FILE)")
     cal.add_argument("--write", action="store_true",
                      help="with --chessboard, --swarm and --target: write the calibration "
                           "into that blimp's [blimp.calibration] (the old file kept as .bak)")
@@ -173,6 +186,14 @@ def _fly(args) -> int:
         cfg = load_swarm(args.swarm) if args.swarm else sitl_config(
             args.sitl, tinted=args.livery == "tinted", mavlink_port_base=args.mavlink_port_base,
             video_port_base=args.video_port_base)
+        if args.calibration:
+            from dataclasses import replace
+
+            if args.swarm:
+                raise ValueError("--calibration is for --sitl (a swarm file holds each "
+                                 "blimp's calibration)")
+            cal = load_calibration(args.calibration)
+            cfg = replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
         if args.key:
             from dataclasses import replace
 
@@ -184,6 +205,8 @@ def _fly(args) -> int:
         return 2
     info = ({"swarm": str(Path(args.swarm).resolve())} if args.swarm
             else {"sitl": args.sitl, "livery": args.livery})
+    if args.calibration:
+        info["calibration"] = str(Path(args.calibration).resolve())
     return _run(cfg, args, ui=args.ui, arm=args.arm, info=info)
 
 
@@ -410,6 +433,13 @@ def _calibrate_chessboard(args) -> int:
           f"reprojection RMS {result.rms_px:.3f} px; f = {c.focal_px:.2f} px, principal point "
           f"({c.principal_point_px[0]:.2f}, {c.principal_point_px[1]:.2f}), distortion "
           f"{', '.join(f'{k:.5g}' for k in c.distortion)}")
+    if args.out:
+        try:
+            Path(args.out).write_text(calibration_toml(c, "calibration"), encoding="utf-8")
+        except OSError as exc:
+            print(f"blimp-gs calibrate: cannot write {args.out}: {exc}", file=sys.stderr)
+            return 1
+        print(f"written to {args.out}")
     if args.write:
         try:
             write_calibration(args.swarm, args.target, c)

@@ -557,6 +557,26 @@ def load_swarm(path: str | Path) -> SwarmConfig:
     return parse_swarm(text, str(path))
 
 
+def load_calibration(path: str | Path) -> Calibration:
+    """A camera calibration file: the `[calibration]` table that `blimp-gs calibrate --out`
+    writes (the keys of a swarm file's [blimp.calibration]), for `blimp-gs fly --sitl N
+    --calibration FILE`. Errors name the file, line and key, as the swarm file's do."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except OSError as exc:
+        raise ConfigError(str(path), None, "<file>", exc.strerror or str(exc)) from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(str(path), None, "<syntax>", str(exc)) from None
+    reader = _Reader(str(path), text)
+    data = reader.table(data, (), {"calibration"})
+    if "calibration" not in data:
+        raise reader.fail(("calibration",), "missing: the file holds a [calibration] table "
+                                            "(blimp-gs calibrate --out FILE writes one)")
+    return reader.calibration(data["calibration"], ("calibration",), DEFAULT_L0_M)
+
+
 # ---------------------------------------------------------------------------------------------
 
 def sitl_identity(sysid: int, tinted: bool = False, aruco: bool = False) -> Identity:

@@ -117,9 +117,10 @@ def calibrate_chessboard(frames: Iterable[np.ndarray], pattern: tuple[int, int],
     return LensCalibration(cal, float(rms), len(image_pts), seen)
 
 
-def calibration_toml(cal: Calibration) -> str:
-    """The swarm file's [blimp.calibration] table for cal."""
-    return ("[blimp.calibration]\n"
+def calibration_toml(cal: Calibration, table: str = "blimp.calibration") -> str:
+    """The swarm file's [blimp.calibration] table for cal (or another table name: a
+    calibration file's [calibration], config.load_calibration)."""
+    return (f"[{table}]\n"
             f"focal_px = {cal.focal_px:.3f}\n"
             f"principal_point_px = [{cal.principal_point_px[0]:.3f}, "
             f"{cal.principal_point_px[1]:.3f}]\n"

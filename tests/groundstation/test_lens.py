@@ -6,6 +6,7 @@ The lens is only ever known to the ground station through the chessboard."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -228,3 +229,37 @@ def test_calibrate_from_the_command_line_on_a_simulated_chessboard(tmp_path):
                           str(video), "--chessboard", "nine"], cwd=REPO, capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and "COLSxROWS" in bad.stderr
+
+
+def test_a_calibration_file_for_the_simulators_cameras(tmp_path, fitted, capsys):
+    """`blimp-gs calibrate --chessboard --out FILE` writes a [calibration] table;
+    `blimp-gs fly --sitl N --calibration FILE` gives every simulated camera that calibration
+    (for `blimp-sitl run --lens wide120`), session.json names it, and the replay uses it."""
+    from groundstation.cli import main as gs_main
+    from groundstation.config import load_calibration
+    from groundstation.lens import calibration_toml
+    from tools.blimp_log.replay import session_config
+
+    path = tmp_path / "wide.toml"
+    path.write_text(calibration_toml(fitted, "calibration"))
+    got = load_calibration(path)
+    assert got.focal_px == pytest.approx(fitted.focal_px, abs=1e-3)
+    assert got.distortion == pytest.approx(fitted.distortion, abs=1e-6)
+    assert got.image_size_px == (640, 480)
+    logs = tmp_path / "logs"
+    assert gs_main(["fly", "--sitl", "2", "--duration", "0.5", "--calibration", str(path),
+                    "--log-dir", str(logs), "--no-video"]) == 0
+    (folder,) = logs.iterdir()
+    info = json.loads((folder / "session.json").read_text())
+    assert info["calibration"] == str(path.resolve())
+    assert all(b.calibration == got for b in session_config(info).blimps)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[calibration]\nfocal_px = -3\n")
+    with pytest.raises(ConfigError, match="bad.toml:2: calibration.focal_px"):
+        load_calibration(bad)
+    bad.write_text("[blimp]\nx = 1\n")
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_calibration(bad)
+    capsys.readouterr()
+    assert gs_main(["fly", "--sitl", "2", "--calibration", str(bad)]) == 2
+    assert "bad.toml" in capsys.readouterr().err

@@ -23,7 +23,7 @@ import json
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -87,14 +87,18 @@ class ReplayReport:
 
 def session_config(info: dict, swarm: str | None = None):
     """The swarm the session flew: --swarm FILE if given, else what session.json names."""
-    from groundstation.config import load_swarm, sitl_config
+    from groundstation.config import load_calibration, load_swarm, sitl_config
 
     if swarm is not None:
         return load_swarm(swarm)
     if "swarm" in info:
         return load_swarm(info["swarm"])
     if "sitl" in info:
-        return sitl_config(int(info["sitl"]), tinted=info.get("livery", "tinted") == "tinted")
+        cfg = sitl_config(int(info["sitl"]), tinted=info.get("livery", "tinted") == "tinted")
+        if "calibration" in info:                 # blimp-gs fly --sitl N --calibration FILE
+            cal = load_calibration(info["calibration"])
+            cfg = replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
+        return cfg
     raise ReplayError("session.json names no swarm: give --swarm FILE")
 
 
