@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -502,13 +503,12 @@ def _calibrate(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.command == "fly":
-        return _fly(args)
-    if args.command == "demo":
-        return _demo(args)
-    if args.command == "keys":
-        return _keys(args)
-    return _calibrate(args)
+    commands = {"fly": _fly, "demo": _demo, "keys": _keys, "calibrate": _calibrate}
+    try:
+        return commands[args.command](args)
+    except BrokenPipeError:        # `blimp-gs calibrate ... | head -1`: the reader has gone
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+        return 0
 
 
 if __name__ == "__main__":

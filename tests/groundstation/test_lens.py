@@ -231,6 +231,41 @@ def test_calibrate_from_the_command_line_on_a_simulated_chessboard(tmp_path):
     assert bad.returncode == 2 and "COLSxROWS" in bad.stderr
 
 
+
+class ClosedPipe:
+    """A stdout whose reader has gone (`blimp-gs ... | head -1`): every write raises."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    def write(self, text):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def flush(self):
+        pass
+
+    def fileno(self):
+        return self.fd
+
+
+def test_a_reader_that_goes_away_is_no_error(tmp_path, monkeypatch):
+    """`blimp-gs calibrate ... | head -1`: once the pipe's reader has gone, the command ends
+    with status 0 and no traceback (blimp-log does the same)."""
+    from groundstation.cli import main as gs_main
+
+    video = tmp_path / "board.avi"
+    from sitl.chessboard import write_video
+    write_video(chessboard_frames(WIDE, 12, np.random.default_rng(5)), str(video))
+    sink = open(tmp_path / "sink", "w")  # noqa: SIM115 - the fd the pipe is redirected onto
+    try:
+        monkeypatch.setattr(sys, "stdout", ClosedPipe(sink.fileno()))
+        assert gs_main(["calibrate", "--camera", str(video), "--chessboard", "9x6",
+                        "--frames", "12"]) == 0
+    finally:
+        monkeypatch.undo()
+        sink.close()
+
+
 def test_a_calibration_file_for_the_simulators_cameras(tmp_path, fitted, capsys):
     """`blimp-gs calibrate --chessboard --out FILE` writes a [calibration] table;
     `blimp-gs fly --sitl N --calibration FILE` gives every simulated camera that calibration
