@@ -860,6 +860,7 @@ class GroundStation:
         # ARM_WINDOW_S until it reports armed; the operator's disarm sets this to -inf
         self.arm_until_s = math.inf if arm else -1.0
         self.checked_s: dict[int, float] = {}   # sysid -> when its dialect check first passed
+        self.arm_asked_until_s: dict[int, float] = {}   # the operator's arms still repeated
         self.control_period_s = 1.0 / cfg.formation.control_rate_hz
         self._next_control_s = 0.0
         self._next_roles_s = 0.0
@@ -930,7 +931,7 @@ class GroundStation:
                     self.request_version(sysid)
                 link.send_heartbeat()
                 link.send_ping(now)
-                if self.auto_arm_due(sysid, now):
+                if self.auto_arm_due(sysid, now) or self.asked_arm_due(sysid, now):
                     self.send_arm(sysid, True)
             self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
             if self.log:
@@ -949,13 +950,18 @@ class GroundStation:
         for sysid, arm, force in out.arm:
             if not arm:
                 self.arm_until_s = -math.inf     # a disarm ends `--arm`'s re-arming
-            if sysid == 0:
-                for s in self.cfg.order:
-                    self.send_arm(s, arm, force)
-            elif sysid in self.links:
-                self.send_arm(sysid, arm, force)
+            targets = self.cfg.order if sysid == 0 else (sysid,) if sysid in self.links else ()
+            for s in targets:
+                self.send_arm(s, arm, force)
+                # an arm is sent again each second until the blimp reports armed, for
+                # ARM_WINDOW_S (a radio drops a datagram now and then); a disarm ends it
+                if arm:
+                    self.arm_asked_until_s[s] = now + ARM_WINDOW_S
+                else:
+                    self.arm_asked_until_s.pop(s, None)
         if out.estop:
             self.arm_until_s = -math.inf
+            self.arm_asked_until_s.clear()
             self.notify("EMERGENCY STOP: disarming every blimp")
             self._estop_due = [now + at for at in ESTOP_REPEATS_S[1:]]
             self._disarm_all(force=True)
@@ -1106,6 +1112,18 @@ class GroundStation:
         since = self.checked_s.setdefault(sysid, now)
         tel = self.pipeline.status[sysid].telemetry if sysid in self.pipeline.status else None
         return now - since <= ARM_WINDOW_S and not (tel is not None and tel.armed)
+
+    def asked_arm_due(self, sysid: int, now: float) -> bool:
+        """Whether to send the operator's arm of blimp sysid again (once a second): it was
+        asked at most ARM_WINDOW_S ago and the blimp does not report armed."""
+        until = self.arm_asked_until_s.get(sysid)
+        if until is None:
+            return False
+        tel = self.pipeline.status[sysid].telemetry if sysid in self.pipeline.status else None
+        if now > until or (tel is not None and tel.armed):
+            del self.arm_asked_until_s[sysid]
+            return False
+        return True
 
     # -- sending ---------------------------------------------------------------------------------
 

@@ -369,3 +369,26 @@ def test_detection_workers_give_the_tracks_that_inline_detection_gives(tmp_path)
                                                           for x in lines])
     assert runs[0][2] and all(runs[0][2])                          # it saw the leader
     assert runs[2] == runs[0]
+
+
+def test_the_operators_arm_is_sent_again_until_the_blimp_reports_armed():
+    """An arm from the UI goes out at once and, while the blimp does not report armed, again
+    at each heartbeat for ARM_WINDOW_S (a Wi-Fi link drops a datagram now and then, and one
+    lost COMMAND_LONG left a blimp disarmed); armed telemetry, a disarm or the emergency stop
+    end the repeats."""
+    from groundstation.app import ARM_WINDOW_S
+
+    cfg = sitl_config(2)
+    gs = GroundStation(cfg, links={}, cameras={})
+    gs._operator_actions(OperatorOutput(OperatorCommand(), arm=((0, True, False),)), 10.0)
+    assert gs.asked_arm_due(1, 11.0) and gs.asked_arm_due(2, 11.0)
+    gs.pipeline.on_telemetry(1, Telemetry(11.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, True, 3, 0))
+    assert not gs.asked_arm_due(1, 12.0)                          # armed: done
+    assert gs.asked_arm_due(2, 10.0 + ARM_WINDOW_S)
+    assert not gs.asked_arm_due(2, 10.1 + ARM_WINDOW_S)           # the window is over
+    gs._operator_actions(OperatorOutput(OperatorCommand(), arm=((2, True, False),)), 20.0)
+    gs._operator_actions(OperatorOutput(OperatorCommand(), arm=((2, False, False),)), 20.5)
+    assert not gs.asked_arm_due(2, 21.0)                          # disarmed: no re-arm
+    gs._operator_actions(OperatorOutput(OperatorCommand(), arm=((0, True, False),)), 30.0)
+    gs._operator_actions(OperatorOutput(OperatorCommand(), estop=True), 30.2)
+    assert not gs.asked_arm_due(1, 31.0) and not gs.asked_arm_due(2, 31.0)
