@@ -332,6 +332,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
             (now, abs(session.pipeline.last_command.yaw) > OPERATOR_STICK)))
         if truth is not None:          # a recorded trial: the ground truth at every sample
             session.samplers.append(lambda now, poses: truth.poses(world.time_us))
+        layout_rows = LayoutSampler(session.pipeline, cfg.order)
+        session.samplers.append(layout_rows)
         try:
             done_at = None
             while session.now_s < v.time_limit_s:
@@ -378,8 +380,62 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     md["contact_s"] = contact_s
     md["min_centre_distance_m"] = min_centre_distance_m(heights, traj.pos_m)
     md["switch_timeline"] = switch_timeline(events, traj, yawing)
+    lay = layout_rows.score(traj.t_s, m.acquired_s)
+    md.update({f"layout_{k}": v for k, v in asdict(lay).items()})
     return TrialResult(spec, md, c, order, cols, swarm_log, collisions,
                        time.perf_counter() - wall0)
+
+
+LAYOUT_KEYS = ("layout_observable_share", "layout_position_rms_m", "layout_heading_rms_deg",
+               "layout_observable_s", "layout_fallback_share")
+
+
+class LayoutSampler:
+    """Per sample and blimp, the ground station's swarm layout (the estimate its formation
+    used at that control step) against the simulator's truth, in the leader's frame: whether
+    the blimp is a non-leader, observable, near a blimp it sees or that sees it
+    (metrics.LAYOUT_NEAR_M), its position and relative-heading errors, its formation mode.
+    Truth is for the score only; the layout never sees it."""
+
+    def __init__(self, pipeline, order: tuple[int, ...]):
+        self.pipeline, self.order = pipeline, tuple(order)
+        self.rows: list[list[tuple]] = []
+
+    def __call__(self, now: float, poses) -> None:
+        pl = self.pipeline
+        est = pl.layout_now(now)
+        row = []
+        for k in self.order:
+            b = est.blimps.get(k) if est is not None else None
+            if est is None or k == est.leader or b is None:
+                row.append((k != pl.swarm.leader, False, False, math.nan, math.nan,
+                            pl.status[k].slot_mode))
+                continue
+            lead, p = poses[est.leader], poses[k]
+            c, s = math.cos(lead.yaw_rad), math.sin(lead.yaw_rad)
+            dn, de = p.north_m - lead.north_m, p.east_m - lead.east_m
+            x, y = dn * c + de * s, -dn * s + de * c
+            near = b.observable and any(
+                math.hypot(poses[o].north_m - p.north_m, poses[o].east_m - p.east_m)
+                <= metrics.LAYOUT_NEAR_M and (pl.sees(o, k, now) or pl.sees(k, o, now))
+                for o in self.order if o != k)
+            row.append((True, b.observable, near, math.hypot(b.x_m - x, b.y_m - y),
+                        math.remainder(b.heading_rad - (p.yaw_rad - lead.yaw_rad),
+                                       2.0 * math.pi),
+                        pl.status[k].slot_mode))
+        self.rows.append(row)
+
+    def score(self, t_s: np.ndarray, after_s: float) -> metrics.LayoutScore:
+        """metrics.layout_score over the samples from after_s (the formation's acquisition; the
+        whole trial where it never formed)."""
+        n = len(self.order)
+        cols = [[[r[k][f] for k in range(n)] for r in self.rows] for f in range(6)]
+        non_leader, observable, near = (np.array(c, dtype=bool).reshape(-1, n)
+                                        for c in cols[:3])
+        pos, head = (np.array(c, dtype=float).reshape(-1, n) for c in cols[3:5])
+        mode = np.array(cols[5], dtype=object).reshape(-1, n)
+        return metrics.layout_score(t_s, non_leader, observable, near, pos, head, mode,
+                                    after_s if math.isfinite(after_s) else -math.inf)
 
 
 OPERATOR_STICK = 0.05    # a yaw stick beyond this is the operator yawing (workload)
@@ -634,7 +690,7 @@ def condition_summary(results: list) -> dict:
                                  "p95": float(np.percentile(starts, 95)),
                                  "trials_with_contact": sum(1 for c in starts if c)}
         # campaigns recorded before these metrics existed have no contact time or distance
-        for key in ("contact_s", "min_centre_distance_m"):
+        for key in ("contact_s", "min_centre_distance_m", *LAYOUT_KEYS):
             vals = [r[key] for r in rs if key in r]
             if vals:
                 m, a, b = metrics.mean_interval(vals)
@@ -721,6 +777,18 @@ def table(results: list[TrialResult], max_rows: int = 30) -> str:
                 parts.append(f"{label} {ph[key]['median']:.1f} / {ph[key]['p95']:.1f} s")
         lines.append(f"{name} switches (median / p95): " + ", ".join(parts)
                      + f"; {ph['given_up']} of {ph['requests']} requests given up")
+    for name, row in summ.items():
+        if "layout_position_rms_m" not in row:
+            continue
+        def mean(key, scale=1.0, row=row):
+            return row[key]["mean"] * scale
+        lines.append(f"{name} layout against truth (means): observable "
+                     f"{mean('layout_observable_share', 100):.0f}% of follower samples, "
+                     f"position RMS {mean('layout_position_rms_m'):.2f} m (within "
+                     f"{metrics.LAYOUT_NEAR_M} m of an observer), heading RMS "
+                     f"{mean('layout_heading_rms_deg'):.1f} deg, all observable by "
+                     f"{mean('layout_observable_s'):.1f} s, slot fallback "
+                     f"{mean('layout_fallback_share', 100):.0f}%")
     pair = paired_summary(results)
     if pair:
         d = pair["area_rmse_diff_m2"]
@@ -736,7 +804,7 @@ SUMMARY_FIELDS = ("name", "seed", "switch", "condition", "completed", "why_not",
                   "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
                   "switches", "end_goal_distance_m", "acquired_s", "peak_bearing_deg",
                   "p95_bearing_deg", "collisions", "contact_s", "min_centre_distance_m",
-                  "wall_s")
+                  *LAYOUT_KEYS, "wall_s")
 
 
 def write_samples_csv(result: TrialResult, path: Path) -> None:

@@ -266,6 +266,46 @@ def evaluate(traj: Trajectory, waypoints_ne: list[tuple[float, float]], d_setpoi
                         end_goal)
 
 
+# ---- the swarm layout against truth (docs/experiment.md "Layout error") ----------------------
+
+LAYOUT_NEAR_M = 2.5        # the position error counts blimps this near an observer (issue 15)
+
+
+@dataclass(frozen=True)
+class LayoutScore:
+    """The ground station's swarm layout scored against truth over a trial's non-leader
+    samples from `after_s` on: share of samples the layout had the blimp observable; position
+    RMS [m] over the observable samples within LAYOUT_NEAR_M of a blimp that sees it or that
+    it sees; relative-heading RMS [deg] over the observable samples; the first time [s] at
+    which every blimp then not leading was observable (NaN: never); the share of the samples of
+    a follower flying its slot in which it fell back to the paper's distance/bearing law."""
+    observable_share: float
+    position_rms_m: float
+    heading_rms_deg: float
+    observable_s: float
+    fallback_share: float
+
+
+def layout_score(t_s: np.ndarray, non_leader: np.ndarray, observable: np.ndarray,
+                 near: np.ndarray, position_error_m: np.ndarray, heading_error_rad: np.ndarray,
+                 slot_mode: np.ndarray, after_s: float = -math.inf) -> LayoutScore:
+    """Arrays (T, N) but t_s (T,); slot_mode holds the formation's mode per sample ("" where
+    the blimp flew no slot)."""
+    inside = non_leader & (np.asarray(t_s) >= after_s)[:, None]
+    obs = inside & observable
+    share = float(obs.sum() / inside.sum()) if inside.any() else math.nan
+    pos = position_error_m[obs & near]
+    head = heading_error_rad[obs]
+    pos_rms = float(np.sqrt(np.mean(pos ** 2))) if pos.size else math.nan
+    head_rms = float(np.degrees(np.sqrt(np.mean(head ** 2)))) if head.size else math.nan
+    every = np.all(observable | ~non_leader, axis=1) & non_leader.any(axis=1)
+    obs_s = float(t_s[np.flatnonzero(every)[0]]) if every.any() else math.nan
+    flying = inside & (slot_mode != "")
+    fallback = float((flying & (slot_mode == "fallback")).sum() / flying.sum()) \
+        if flying.any() else math.nan
+    return LayoutScore(share, pos_rms, head_rms, obs_s, fallback)
+
+
 # ---- statistics over trials --------------------------------------------------------------------
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:

@@ -154,3 +154,28 @@ def test_mean_interval_uses_student_t():
     assert m == 2.0 and hi - m == pytest.approx(4.303 / math.sqrt(3))
     assert metrics.mean_interval([5.0]) == (5.0, 5.0, 5.0)
     assert all(math.isnan(x) for x in metrics.mean_interval([]))
+
+
+def test_layout_score_by_hand():
+    # three samples, blimps 1 (leads) and 2, 3 (follow); blimp 3 becomes observable at 0.2 s
+    t = np.array([0.0, 0.1, 0.2])
+    non_leader = np.array([[False, True, True]] * 3)
+    observable = np.array([[False, True, False], [False, True, False], [False, True, True]])
+    near = np.array([[False, True, False], [False, False, False], [False, True, True]])
+    pos = np.array([[np.nan, 0.3, 2.0], [np.nan, 5.0, 2.0], [np.nan, 0.4, 0.0]])
+    head = np.radians(np.array([[np.nan, 3.0, 40.0], [np.nan, 4.0, 40.0], [np.nan, 0.0, 0.0]]))
+    mode = np.array([["", "fallback", "fallback"], ["", "slot", "fallback"],
+                     ["", "slot", ""]], dtype=object)
+    s = metrics.layout_score(t, non_leader, observable, near, pos, head, mode)
+    assert s.observable_share == pytest.approx(4 / 6)
+    # observable and near: 0.3 (t 0), 0.4 and 0.0 (t 0.2); 5.0 at t 0.1 is not near anyone
+    assert s.position_rms_m == pytest.approx(math.sqrt((0.09 + 0.16 + 0.0) / 3))
+    assert s.heading_rms_deg == pytest.approx(math.sqrt((9 + 16 + 0 + 0) / 4))
+    assert s.observable_s == pytest.approx(0.2)
+    assert s.fallback_share == pytest.approx(3 / 5)
+    # from 0.1 s on; and a blimp never observable leaves the time to observability NaN
+    late = metrics.layout_score(t, non_leader, observable, near, pos, head, mode, after_s=0.1)
+    assert late.observable_share == pytest.approx(3 / 4)
+    never = metrics.layout_score(t, non_leader, observable & np.array([True, True, False]),
+                                 near, pos, head, mode)
+    assert math.isnan(never.observable_s)

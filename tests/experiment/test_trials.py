@@ -82,6 +82,13 @@ def test_trials_fly_the_course_with_and_without_the_switch():
         fol = (r.columns["follows"] != 0) & r.columns["valid"]
         err = np.abs(r.columns["est_d_m"][fol] - r.columns["true_d_m"][fol])
         assert err.size and np.nanmin(err) > 0.0 and np.nanmedian(err) < 0.3
+        # the swarm layout against truth (metrics.layout_score): the start-up look-round
+        # makes every follower observable before the 15 s form-up hold ends
+        assert m["layout_observable_s"] < 15.0
+        assert 0.3 < m["layout_observable_share"] <= 1.0
+        assert 0.0 < m["layout_position_rms_m"] < 2.0
+        assert 0.0 < m["layout_heading_rms_deg"] < 45.0
+        assert 0.0 <= m["layout_fallback_share"] < 1.0
     # with the switch the lead changes hands at the turns (the paper's rule), without it never
     assert all(r.metrics["switches"] >= 1 for r in _by(results, True))
     assert all(r.metrics["switches"] == 0 for r in _by(results, False))
