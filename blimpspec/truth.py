@@ -2,7 +2,7 @@
 `blimp-sitl experiment --tlog` as <name>.truth.csv; read by the UI's top view and by `blimp-log
 plot` / `metrics`). World NED with the origin at a floor corner, body FRD, SI units, radians.
 Comment lines start with '#'; `# camera_x_m=<float>` gives the nose camera's mount ahead of the
-centre. Rows: `pose,time_us,sysid,<POSE_FIELDS>` and `collision,time_us,sysid,other,speed_m_s`.
+centre, `# room_m=<length>,<width>,<height>` the room's box (north, east, up from the corner). Rows: `pose,time_us,sysid,<POSE_FIELDS>` and `collision,time_us,sysid,other,speed_m_s`.
 Truth is for metrics and display: the ground station's control path never reads it.
 """
 
@@ -18,6 +18,7 @@ HEADER = ("# blimp-sitl ground truth; world NED (origin at a floor corner), body
           "# pose,time_us,sysid," + ",".join(POSE_FIELDS) + "\n"
           "# collision,time_us,sysid,other,speed_m_s\n")
 _CAMERA = re.compile(r"^#\s*camera_x_m=([-+0-9.eE]+)\s*$")
+_ROOM = re.compile(r"^#\s*room_m=([-+0-9.eE]+),([-+0-9.eE]+),([-+0-9.eE]+)\s*$")
 
 
 @dataclass(frozen=True)
@@ -99,3 +100,20 @@ def parse_camera_x(line: str) -> float | None:
     """The camera mount of a `# camera_x_m=` comment line, else None."""
     m = _CAMERA.match(line)
     return float(m.group(1)) if m else None
+
+
+def room_line(length_m: float, width_m: float, height_m: float) -> str:
+    return f"# room_m={float(length_m)!r},{float(width_m)!r},{float(height_m)!r}\n"
+
+
+def parse_room(line: str) -> tuple[float, float, float] | None:
+    """(length, width, height) [m] of a `# room_m=` comment line: each finite and positive;
+    else None."""
+    m = _ROOM.match(line)
+    if not m:
+        return None
+    try:
+        dims = tuple(float(g) for g in m.groups())
+    except ValueError:
+        return None
+    return dims if all(0.0 < d < 1e4 for d in dims) else None

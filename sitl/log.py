@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from blimpspec.truth import HEADER, pose_line
+from blimpspec.truth import HEADER, pose_line, room_line
 from sitl.frames import quat_to_euler
 
 
@@ -22,6 +22,8 @@ class TruthLog:
         self._f = open(self.path, "w", encoding="ascii", newline="\n")
         self._world = world
         self._f.write(HEADER)
+        room = world.params.room
+        self._f.write(room_line(room.length_m, room.width_m, room.height_m))
         self._f.write(f"# blimps={world.n} seed={world.seed} scenario={world.scenario} "
                       f"radio={world.radio_params.name} dt_us={world.dt_us}\n")
 

@@ -236,12 +236,15 @@ class StateBuilder:
         tracks = self.tracks(now)
         blimps = [self._blimp(s, now, tracks) for s in order]
         estimated = top_view(p.layout_at(now))
-        truth = None
+        truth, room = None, None
         if self.truth is not None:
             poses = self.truth.poll()
             truth = {str(s): {"n": _r(q.north_m), "e": _r(q.east_m), "h": _r(q.height_m),
                               "yaw": _r(q.yaw_rad), "t_s": _r(q.time_us * 1e-6, 2)}
                      for s, q in poses.items()}
+            dims = getattr(self.truth, "room", None)
+            if dims is not None:
+                room = {"n": _r(dims[0]), "e": _r(dims[1])}
         proposal = p.assistant.proposal
         cmd = p.last_command
         return {
@@ -255,7 +258,7 @@ class StateBuilder:
             "command": {"forward": _r(cmd.forward), "vertical": _r(cmd.vertical),
                         "yaw": _r(cmd.yaw)},
             "blimps": blimps, "estimated": {str(k): v for k, v in estimated.items()},
-            "truth": truth,
+            "truth": truth, "truth_room": room,
         }
 
 

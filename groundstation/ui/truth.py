@@ -9,17 +9,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from blimpspec.truth import TruthPose, parse_pose
+from blimpspec.truth import TruthPose, parse_pose, parse_room
 
 MAX_READ_BYTES = 1 << 20      # per poll; the newest poses are what matters
 
 
 class TruthTail:
-    """`poll()` reads what was appended since the last call; `poses` holds the newest."""
+    """`poll()` reads what was appended since the last call; `poses` holds the newest, `room`
+    the room's (length, width, height) [m] where the file gives it (None: not yet, or an old
+    file without it)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.poses: dict[int, TruthPose] = {}
+        self.room: tuple[float, float, float] | None = None
         self._offset = 0
         self._partial = ""
 
@@ -29,7 +32,7 @@ class TruthTail:
         except OSError:
             return self.poses
         if size < self._offset:            # a new simulator run rewrote the file
-            self._offset, self._partial, self.poses = 0, "", {}
+            self._offset, self._partial, self.poses, self.room = 0, "", {}, None
         if size - self._offset > MAX_READ_BYTES:
             self._offset, self._partial = size - MAX_READ_BYTES, ""
             skip_first = True
@@ -47,6 +50,9 @@ class TruthTail:
         if skip_first and lines:
             lines.pop(0)
         for line in lines:
+            if line.startswith("#"):
+                self.room = parse_room(line) or self.room
+                continue
             pose = parse_pose(line)
             if pose is not None:
                 self.poses[pose.sysid] = pose

@@ -254,3 +254,20 @@ def test_contacts_found_by_the_culled_checks_are_those_of_a_check_every_step():
     assert culled.collisions == every.collisions
     np.testing.assert_array_equal(culled.af.p, every.af.p)
     np.testing.assert_array_equal(culled.af.nu, every.af.nu)
+
+
+def test_the_truth_log_names_the_room(tmp_path):
+    """The ground-truth CSV carries the room's box (`# room_m=`), so that what draws it (the
+    UI's truth view) needs no guess; the UI's TruthTail reads it back."""
+    from blimpspec.truth import parse_room
+    from groundstation.ui.truth import TruthTail
+
+    log = tmp_path / "truth.csv"
+    hall = ROOM_PRESETS["hall"]
+    with World(1, seed=1, scenario="line", firmware=False, cameras=False, log_path=log,
+               params=SimParams(room=hall)) as w:
+        w.step(0.1)
+    rooms = [parse_room(line) for line in log.read_text().splitlines() if line.startswith("#")]
+    assert [r for r in rooms if r] == [(30.0, 20.0, 6.0)]
+    tail = TruthTail(log)
+    assert tail.poll() and tail.room == (30.0, 20.0, 6.0)

@@ -85,3 +85,17 @@ def test_commands_need_the_token_off_loopback():
     finally:
         for link in gs.links.values():
             link.close()
+
+
+def test_truth_tail_reads_the_room(tmp_path):
+    from blimpspec.truth import parse_room, room_line
+    path = tmp_path / "truth.csv"
+    path.write_text("# header\n" + room_line(30.0, 20.0, 6.0) + ROW.format(t=1000, s=1))
+    tail = TruthTail(path)
+    tail.poll()
+    assert tail.room == (30.0, 20.0, 6.0)
+    path.write_text("# an old file, no room line\n" + ROW.format(t=5, s=1))   # a new run
+    tail.poll()
+    assert tail.room is None
+    for bad in ("# room_m=-1,2,3", "# room_m=1,nan,3", "# room_m=1,2", "# room_m=a,b,c"):
+        assert parse_room(bad) is None, bad

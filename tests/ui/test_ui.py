@@ -10,6 +10,8 @@ import math
 import os
 import time
 
+import pytest
+
 from tests.ui.conftest import wait_until
 
 FIG4_TEXT = "blimp 1 cannot see blimp 3: yaw the leader to bring it into view"
@@ -314,3 +316,31 @@ def test_websocket_silence_is_a_zero_command(swarm):
     # in a thread of its own: Playwright's sync API holds this thread's event loop
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         pool.submit(asyncio.run, go()).result()
+
+
+def test_truth_view_draws_the_room_the_truth_file_gives(swarm, browser_page):
+    """The simulator writes its room into the truth CSV (`# room_m=`); the page's truth view
+    scales to it: the run's lab (12 m x 8 m) live, and a 30 m x 20 m hall drawn by the page's
+    own drawTruth, each blimp where the room has it (canvas px back to metres)."""
+    page = browser_page
+    state = wait_until("a state with the room", lambda: (s := swarm.state()).get("truth_room")
+                       and s.get("truth") and s)
+    assert state["truth_room"] == {"n": 12.0, "e": 8.0}
+    got = wait_until("the page drawing the truth view", lambda: page.evaluate(
+        "() => window.blimpUi.drawnTruth && window.blimpUi.drawnTruth.px[1] ? "
+        "window.blimpUi.drawnTruth : null"))
+    assert got["room"] == {"n": 12, "e": 8}
+    hall = page.evaluate("""() => {
+        const s = JSON.parse(JSON.stringify(window.blimpUi.state));
+        s.truth_room = { n: 30, e: 20 };
+        s.truth = { "1": { n: 25, e: 18, h: 1, yaw: 0, t_s: 0 } };
+        drawTruth(s);
+        const c = document.getElementById("view-truth");
+        return { px: window.blimpUi.drawnTruth.px[1], w: c.width, h: c.height };
+    }""")
+    w, h = hall["w"], hall["h"]
+    scale = min((w - 10) / 20, (h - 10) / 30)
+    ox, oy = (w - 20 * scale) / 2, (h - 30 * scale) / 2
+    e, n = (hall["px"]["x"] - ox) / scale, 30 - (hall["px"]["y"] - oy) / scale
+    assert (n, e) == (pytest.approx(25.0), pytest.approx(18.0))
+    assert 0 <= hall["px"]["x"] <= w and 0 <= hall["px"]["y"] <= h

@@ -324,15 +324,18 @@ function drawTruth(s) {
   const W = c.width, H = c.height;
   ctx.clearRect(0, 0, W, H);
   if (!s.truth) { ctx.fillStyle = "#8b96a3"; ctx.fillText("no ground truth", 10, 20); return; }
-  const room = { n: 12, e: 8 };   // sitl RoomParams: 12 m (north) x 8 m (east)
+  // the room the truth file gives (`# room_m=`), else sitl's default lab: 12 m north x 8 m east
+  const room = s.truth_room || { n: 12, e: 8 };
   const scale = Math.min((W - 10) / room.e, (H - 10) / room.n);
   const ox = (W - room.e * scale) / 2, oy = (H - room.n * scale) / 2;
   ctx.strokeStyle = "#55606c"; ctx.strokeRect(ox, oy, room.e * scale, room.n * scale);
   const pos = (p) => [ox + p.e * scale, oy + (room.n - p.n) * scale];
+  ui.drawnTruth = { room, px: {} };   // what the view drew, canvas px (for the browser tests)
   for (const b of s.blimps) {
     const p = s.truth[String(b.sysid)];
     if (!p) continue;
     const [x, y] = pos(p);
+    ui.drawnTruth.px[b.sysid] = { x, y };
     drawBlimp(ctx, x, y, p.yaw, ui.hello.colours[b.sysid], String(b.sysid), b.leader, false);
   }
 }
