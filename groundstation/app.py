@@ -320,9 +320,11 @@ class Pipeline:
         self._layout_call(self.layout.set_leader, self.swarm.leader)
         return setpoints
 
-    def layout_at(self, t_s: float) -> LayoutEstimate | None:
-        """The swarm layout predicted to t_s, in the current leader's frame."""
-        return self._layout_call(self.layout.estimate, t_s, self.swarm.leader)
+    def layout_at(self, t_s: float, leader: int | None = None) -> LayoutEstimate | None:
+        """The swarm layout predicted to t_s, in the current leader's frame (or `leader`'s:
+        the replay scores a step in the frame the live step used)."""
+        return self._layout_call(self.layout.estimate, t_s,
+                                 self.swarm.leader if leader is None else leader)
 
     def layout_now(self, t_s: float) -> LayoutEstimate | None:
         """The layout estimate of the control step at t_s: the one the formation used (None where
@@ -705,7 +707,7 @@ class EstimateRecorder:
         self.mav = dialect.MAVLink(None, srcSystem=gcs_sysid, srcComponent=MAV_COMP_ID_LOG)
         self._names: dict[int, tuple[bytes, ...] | None] = {}   # sysid -> lx, ly, lh, lo, fm
 
-    def _pack(self, msg: Any) -> bytes:
+    def pack(self, msg: Any) -> bytes:
         buf = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
         return buf
@@ -744,30 +746,28 @@ class EstimateRecorder:
                     f32(ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)]
         return out
 
-    def pack(self, msg: Any) -> bytes:
-        return self._pack(msg)
 
     def packets(self, pipeline: Pipeline, t_s: float, time_ms: int) -> list[bytes]:
         swarm, ms = pipeline.swarm, time_ms & 0xFFFFFFFF
         i32 = self.dialect.MAVLink_named_value_int_message
-        out = [self._pack(i32(ms, b"leader", swarm.leader))]
+        out = [self.pack(i32(ms, b"leader", swarm.leader))]
         if swarm.pending:
-            out += [self._pack(i32(ms, b"pending", swarm.pending)),
-                    self._pack(i32(ms, b"handover", int(pipeline.handover_turning)))]
+            out += [self.pack(i32(ms, b"pending", swarm.pending)),
+                    self.pack(i32(ms, b"handover", int(pipeline.handover_turning)))]
         for obs in pipeline.cfg.order:
             tgt = swarm.follows(obs)
             if tgt == 0 or len(f"psi_{obs}_{tgt}") > RECORD_NAME_LEN:
                 continue
-            out += [self._pack(msg) for msg in
+            out += [self.pack(msg) for msg in
                     self.track_records(pipeline.estimate(obs, tgt, t_s), obs, tgt, ms)]
-        out += [self._pack(msg) for msg in self.layout_records(pipeline.layout_now(t_s), ms)]
+        out += [self.pack(msg) for msg in self.layout_records(pipeline.layout_now(t_s), ms)]
         for s in pipeline.cfg.order:
             mode = pipeline.status[s].slot_mode
             names = self._layout_names(s)
             # a follower's mode only: the leader's "handover" (the automatic turn) has no
             # record yet (docs/mavlink-tools.md)
             if mode in FORMATION_MODE_CODE and names is not None:
-                out.append(self._pack(i32(ms, names[4], FORMATION_MODE_CODE[mode])))
+                out.append(self.pack(i32(ms, names[4], FORMATION_MODE_CODE[mode])))
         return out
 
 

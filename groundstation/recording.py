@@ -152,9 +152,8 @@ class VideoReader:
                     try:
                         line = json.loads(text)
                         name, off, n = line["segment"], int(line["offset"]), int(line["length"])
-                        frame = RecordedFrame(int(line["observer"]), int(line["seq"]),
-                                              float(line["captured_s"]),
-                                              float(line["arrival_unix_s"]), None)
+                        fields = (int(line["observer"]), int(line["seq"]),
+                                  float(line["captured_s"]), float(line["arrival_unix_s"]))
                     except (ValueError, KeyError, TypeError):
                         self.bad_lines += 1     # a line cut by a crash, or edited by hand
                         continue
@@ -167,8 +166,7 @@ class VideoReader:
                         f.seek(off)
                         data = f.read(n)
                         jpeg = data if len(data) == n else None
-                    yield RecordedFrame(frame.observer, frame.seq, frame.captured_s,
-                                        frame.arrival_unix_s, jpeg)
+                    yield RecordedFrame(*fields, jpeg)
         finally:
             for f in files.values():
                 if f is not None:

@@ -237,7 +237,7 @@ def _remake(pipeline, recorder, leader: int, now_s: float, time_ms: int) -> dict
             if obs != tgt:
                 msgs += recorder.track_records(pipeline.estimate(obs, tgt, now_s), obs, tgt,
                                                time_ms)
-    layout = pipeline._layout_call(pipeline.layout.estimate, now_s, leader)
+    layout = pipeline.layout_at(now_s, leader)
     msgs += recorder.layout_records(layout, time_ms)
     return {_name(m): (recorder.pack(m), float(m.value)) for m in msgs}
 
