@@ -115,7 +115,10 @@ def test_layout_becomes_observable_when_leader_and_followers_see_each_other(flig
 @pytest.mark.xfail(strict=True, reason="measured 0.458 m position RMS and 4.1 deg (bars 0.10 m, "
                    "5 deg) since the followers fly slots with slot keeping and separation "
                    "(0.108 m and 2.1 deg before): their positions degrade during straight "
-                   "flight between look-rounds, more now; the cause is not found yet")
+                   "flight between look-rounds. Found since: the white acceleration of 0.1 "
+                   "m/s^2 lets the filter gate good sightings while the blimps manoeuvre, and "
+                   "15 gated in a row lose the observer until the next look-round (here at "
+                   "14.1-14.2 and 28.6 s); docs/experiment.md 'The swarm layout against truth'")
 def test_layout_meets_the_issue_position_bar(flight):
     pos, head, _, _ = _stats(flight[0])
     assert pos <= 0.10 and head <= 5.0
