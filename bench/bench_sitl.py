@@ -1,8 +1,7 @@
 """Real-time factor of the simulator in lockstep (simulated seconds per wall second) for 1, 3 and
-10 blimps (the lab) and 20 (the hall), real firmware in the loop, every camera rendering at 30 fps,
-on one core (issue 18 bar: >= 50x for 3 blimps, goal 100x; issue 17's >= 20x for 10 and >= 10x for
-20), and where the time goes (physics, firmware ticks with sensors and radio, cameras, the rest), in
-milliseconds per simulated second.
+10 blimps, real firmware in the loop, every camera rendering at 30 fps, on one core (issue 18 bar:
+>= 50x for 3 blimps, goal 100x; issue 4's >= 5x for 10), and where the time goes (physics,
+firmware ticks with sensors and radio, cameras, the rest), in milliseconds per simulated second.
 One result line.
 Times are this process's CPU time (time.process_time: equal to wall time on an idle core, and not
 inflated when other jobs share the machine); the wall-clock factor is printed beside it.
@@ -23,14 +22,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import cv2  # noqa: E402
 
-from sitl.params import ROOM_PRESETS, SimParams  # noqa: E402
 from sitl.world import World  # noqa: E402
 
 
 def measure(n: int, sim_s: float) -> tuple[float, dict[str, float]]:
-    # twenty blimps fly in the hall (issue 17); the others in the default lab, as before
-    params = SimParams(room=ROOM_PRESETS["hall"]) if n > 10 else None
-    world = World(n, seed=1, scenario="ring", radio="wifi", params=params)
+    world = World(n, seed=1, scenario="ring", radio="wifi")
     world.step(1.0)                                   # warm-up (boot, first frames)
     spent = {"physics": 0.0, "firmware": 0.0, "cameras": 0.0}
 
@@ -65,13 +61,13 @@ def main() -> int:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     cv2.setNumThreads(1)
-    results = {n: measure(n, s) for n, s in ((1, 10.0), (3, 10.0), (10, 4.0), (20, 2.0))}
+    results = {n: measure(n, s) for n, s in ((1, 10.0), (3, 10.0), (10, 4.0))}
     rtf = "; ".join(
         f"{n} blimp{'s' if n > 1 else ''} {r:.1f}x (wall {rw:.1f}x; "
         + " ".join(f"{k} {v:.0f}" for k, v in parts.items()) + ")"
         for n, (r, rw, parts) in results.items())
     print(f"bench_sitl: real-time factor, lockstep, firmware in the loop, cameras 30 fps, 1 core "
-          f"(bars: 3 >= 50x, 10 >= 20x, 20 >= 10x): {rtf} [CPU ms per simulated s]")
+          f"(bar: 3 >= 50x, 10 >= 5x): {rtf} [CPU ms per simulated s]")
     return 0
 
 

@@ -2,7 +2,8 @@
 `blimp-sitl experiment --tlog` as <name>.truth.csv; read by the UI's top view and by `blimp-log
 plot` / `metrics`). World NED with the origin at a floor corner, body FRD, SI units, radians.
 Comment lines start with '#'; `# camera_x_m=<float>` gives the nose camera's mount ahead of the
-centre, `# room_m=<length>,<width>,<height>` the room's box (north, east, up from the corner). Rows: `pose,time_us,sysid,<POSE_FIELDS>` and `collision,time_us,sysid,other,speed_m_s`.
+centre, `# room_m=<length>,<width>,<height>` the room's box (north, east, up from the corner).
+Rows: `pose,time_us,sysid,<POSE_FIELDS>` and `collision,time_us,sysid,other,speed_m_s`.
 Truth is for metrics and display: the ground station's control path never reads it.
 """
 

@@ -746,7 +746,6 @@ class EstimateRecorder:
                     f32(ms, f"psi_{obs}_{tgt}".encode(), est.bearing_rad)]
         return out
 
-
     def packets(self, pipeline: Pipeline, t_s: float, time_ms: int) -> list[bytes]:
         swarm, ms = pipeline.swarm, time_ms & 0xFFFFFFFF
         i32 = self.dialect.MAVLink_named_value_int_message

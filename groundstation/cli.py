@@ -21,9 +21,9 @@ from pathlib import Path
 from groundstation.config import (
     ConfigError,
     Identity,
-    load_calibration,
     load_swarm,
     sitl_config,
+    with_calibration,
 )
 
 
@@ -188,13 +188,10 @@ def _fly(args) -> int:
             args.sitl, tinted=args.livery == "tinted", mavlink_port_base=args.mavlink_port_base,
             video_port_base=args.video_port_base)
         if args.calibration:
-            from dataclasses import replace
-
             if args.swarm:
                 raise ValueError("--calibration is for --sitl (a swarm file holds each "
                                  "blimp's calibration)")
-            cal = load_calibration(args.calibration)
-            cfg = replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
+            cfg = with_calibration(cfg, args.calibration)
         if args.key:
             from dataclasses import replace
 

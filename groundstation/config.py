@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -575,6 +575,13 @@ def load_calibration(path: str | Path) -> Calibration:
         raise reader.fail(("calibration",), "missing: the file holds a [calibration] table "
                                             "(blimp-gs calibrate --out FILE writes one)")
     return reader.calibration(data["calibration"], ("calibration",), DEFAULT_L0_M)
+
+
+def with_calibration(cfg: SwarmConfig, path: str | Path) -> SwarmConfig:
+    """cfg with every blimp's camera calibrated as the file at `path` says (load_calibration):
+    the simulated swarm of `blimp-gs fly --sitl N --calibration FILE`, and its replay."""
+    cal = load_calibration(path)
+    return replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ import json
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
@@ -87,7 +87,7 @@ class ReplayReport:
 
 def session_config(info: dict, swarm: str | None = None):
     """The swarm the session flew: --swarm FILE if given, else what session.json names."""
-    from groundstation.config import load_calibration, load_swarm, sitl_config
+    from groundstation.config import load_swarm, sitl_config, with_calibration
 
     if swarm is not None:
         return load_swarm(swarm)
@@ -96,8 +96,7 @@ def session_config(info: dict, swarm: str | None = None):
     if "sitl" in info:
         cfg = sitl_config(int(info["sitl"]), tinted=info.get("livery", "tinted") == "tinted")
         if "calibration" in info:                 # blimp-gs fly --sitl N --calibration FILE
-            cal = load_calibration(info["calibration"])
-            cfg = replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
+            cfg = with_calibration(cfg, info["calibration"])
         return cfg
     raise ReplayError("session.json names no swarm: give --swarm FILE")
 
