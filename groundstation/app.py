@@ -93,7 +93,7 @@ def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
 
 
 REASSIGN_EVERY_S = 1.0    # slot assignment reconsidered this often (Pipeline.slot_for) ...
-REASSIGN_GAIN_M2 = 0.3    # ... and changed only for a gain this large
+REASSIGN_GAIN_M = 0.3     # ... and changed only for a gain this large (summed distance)
 JOIN_MIN_RANGE_FRACTION = 0.8   # a follower of a follower joins the leader no nearer (can_join)
 
 
@@ -414,7 +414,7 @@ class Pipeline:
     def _assign_slots(self, target: int, t_s: float) -> None:
         """formation.assign_slots for target's followers: afresh when the leader or its
         followers change, and each second where the layout places them, taken only when it
-        cuts the summed squared distance to the slots by over REASSIGN_GAIN_M2 (no flapping).
+        cuts the summed distance to the slots by over REASSIGN_GAIN_M (no flapping).
         Places are the layout's, in the leader's frame: for the leader's followers only."""
         self._assigned_at[target] = t_s
         mates = tuple(s for s in self.cfg.order if s != target and self.swarm.follows(s) == target)
@@ -435,7 +435,7 @@ class Pipeline:
             now = self.slots[target]
             new = formation.assign_slots(slots, mates, ahead, places)
             if (formation.assignment_cost(now, slots, ahead, places)
-                    - formation.assignment_cost(new, slots, ahead, places) > REASSIGN_GAIN_M2):
+                    - formation.assignment_cost(new, slots, ahead, places) > REASSIGN_GAIN_M):
                 self.slots[target] = new
 
     def slot_bearing(self, sysid: int, target: int) -> float:

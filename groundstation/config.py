@@ -89,7 +89,7 @@ class Formation:
     # toward its slot's lateral place, this many rad per m of error, at most slot_turn_max_rad
     slot_gain_rad_per_m: float = 0.3
     slot_turn_max_rad: float = 0.12
-    slot_bearing_max_rad: float = 0.35  # never asks for the leader nearer the frame edge
+    slot_bearing_max_rad: float = 0.30  # never asks for the leader nearer the frame edge
     # Separation (formation.py slot_command): two hulls closer than this (hull to hull) push
     # the follower back by up to separation_range_m and turn it away by up to
     # separation_turn_rad, over slot keeping

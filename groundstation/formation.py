@@ -14,6 +14,9 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
 from groundstation.config import DEFAULT_ENVELOPE_LENGTH_M, SHAPES, Formation, Gains
 from groundstation.control import (
     FollowerInputs,
@@ -129,18 +132,21 @@ def occluded(slots: Sequence[Slot], camera_ahead_m: float,
 
 def assign_slots(slots: Sequence[Slot], followers: Sequence[int], camera_ahead_m: float,
                  positions: Mapping[int, tuple[float, float]]) -> dict[int, int]:
-    """follower -> slot index, greedy by cost: the (follower, slot) pair of least squared
-    distance from the follower's place in the leader's frame (the layout's, where it has one)
-    to the slot goes first, then the next among the rest. Followers without a place take the
-    slots left, in swarm order."""
+    """follower -> slot index: the followers the layout places (positions, in the leader's
+    frame) take the slots that minimise the summed distance from each to its slot (an optimal
+    assignment, scipy's linear_sum_assignment). Summed distances, not squared ones, and not
+    greedy: the straight paths of an optimal sum-of-distances assignment never cross, so no
+    follower is sent across another's way (greedy by least pair cost did that: two followers
+    on one side, the nearer took its slot and the other had to pass behind it). Followers
+    without a place take the slots left, in swarm order."""
     places = [s.position(camera_ahead_m) for s in slots]
-    pairs = sorted(((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2, k, f)
-                   for f in followers if f in positions
-                   for k, q in enumerate(places) for p in (positions[f],))
+    placed = [f for f in followers if f in positions]
     out: dict[int, int] = {}
-    for _, k, f in pairs:
-        if f not in out and k not in out.values():
-            out[f] = k
+    if placed and places:
+        cost = np.array([[math.hypot(positions[f][0] - q[0], positions[f][1] - q[1])
+                          for q in places] for f in placed])
+        rows, cols = linear_sum_assignment(cost)
+        out = {placed[r]: int(c) for r, c in zip(rows, cols, strict=True)}
     free = [k for k in range(len(slots)) if k not in out.values()]
     for f in followers:
         if f not in out and free:
@@ -150,12 +156,13 @@ def assign_slots(slots: Sequence[Slot], followers: Sequence[int], camera_ahead_m
 
 def assignment_cost(assignment: Mapping[int, int], slots: Sequence[Slot],
                     camera_ahead_m: float, positions: Mapping[int, tuple[float, float]]) -> float:
-    """Sum of squared distances [m^2] from each placed follower to its slot."""
+    """Sum of the distances [m] from each placed follower to its slot (what assign_slots
+    minimises)."""
     total = 0.0
     for f, k in assignment.items():
         if f in positions and k < len(slots):
             q = slots[k].position(camera_ahead_m)
-            total += (positions[f][0] - q[0]) ** 2 + (positions[f][1] - q[1]) ** 2
+            total += math.hypot(positions[f][0] - q[0], positions[f][1] - q[1])
     return total
 
 
@@ -197,17 +204,24 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
         if q >= 1.0:
             continue
         push = 1.0 - q
+        side = math.copysign(push * f.separation_turn_rad, dy if dy != 0 else 1.0)
         if dx > -HULL_DIAMETER_M:
+            # it backs off: nose toward the other's side, so that moving backwards (along
+            # -nose) carries it away sideways too
             back = max(back, push * f.separation_range_m)
-        turn += -math.copysign(push * f.separation_turn_rad, dy if dy != 0 else 1.0)
+            turn += side
+        else:
+            turn -= side          # it is ahead and moves on: nose away from the other
     lim = f.slot_bearing_max_rad
     if back > 0.0 or turn != 0.0:
         turn = max(-f.separation_turn_rad, min(f.separation_turn_rad, turn))
         bearing = max(-lim, min(lim, slot.bearing_rad - turn))
         return SlotCommand(slot.range_m + back, bearing, "separating")
-    _, y_slot = slot.position(camera_ahead_m)
-    turn = max(-f.slot_turn_max_rad, min(f.slot_turn_max_rad,
-                                         f.slot_gain_rad_per_m * (y_slot - own.y_m)))
+    x_slot, y_slot = slot.position(camera_ahead_m)
+    # the slot's error across the follower's own nose: a turn moves it that way as it flies on
+    # (for a follower turned like its leader, the leader's frame's lateral error)
+    across = -s * (x_slot - own.x_m) + c * (y_slot - own.y_m)
+    turn = max(-f.slot_turn_max_rad, min(f.slot_turn_max_rad, f.slot_gain_rad_per_m * across))
     return SlotCommand(slot.range_m, max(-lim, min(lim, slot.bearing_rad - turn)), "slot")
 
 

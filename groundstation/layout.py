@@ -41,12 +41,12 @@ def _rot(h: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LayoutParams:
-    accel_sigma_m_s2: float = 0.1          # white acceleration of each blimp (lockstep-tuned)
+    accel_sigma_m_s2: float = 0.8          # white acceleration: a turning blimp's v r is 0.5
     offset_walk_rad2_s: float = 1e-5       # gyro-offset random walk ...
     drift_walk_rad2_s3: float = 1e-8       # ... and its rate's (drift 8-9 deg, up to 32, by 40 s)
     drift_sigma_rad_s: float = 0.002       # a gyro drift rate before anything is known of it
-    sideslip_sigma_m_s: float = 0.06       # a blimp flies along its nose: velocity across it
-    sideslip_rate_hz: float = 10.0         # that pseudo-measurement this often per blimp
+    sideslip_sigma_m_s: float = 0.02       # a blimp flies along its nose: velocity across it
+    sideslip_rate_hz: float = 20.0         # that pseudo-measurement this often per blimp
     sideslip_heading_rad: float = 0.5      # ... once its heading is known to this
     pixel_sigma_px: float = 0.7            # detector noise on i and l_f (as estimate.py)
     range_sigma_frac: float = 0.03         # eqs 2-3 range error floor (3.5 % worst, tinted)
@@ -60,6 +60,7 @@ class LayoutParams:
     gate_chi2_2dof: float = 13.82          # p = 0.999
     gate_chi2_1dof: float = 10.83          # p = 0.999
     reinit_after: int = 15                 # gated sightings in a row -> restart the target on them
+    reinit_keeps_heading: bool = True     # ... an observer re-placed on them (else lost)
     replay_s: float = 1.0                  # a measurement up to this old is applied in time order
     telemetry_extrapolate_s: float = 0.5   # yaw extrapolated this far past the last BLIMP_STATE
     telemetry_stale_s: float = 1.0         # no BLIMP_STATE for longer: height unknown
@@ -487,6 +488,8 @@ class SwarmLayout:
             if m.target != self.ref and (m.observer == self.ref or self._position_sigma(
                     m.target) >= self._position_sigma(m.observer)):
                 self._place_target(m, yaw_o)
+            elif self.p.reinit_keeps_heading and self._position_known(m.target):
+                self._place_observer(m, yaw_o)
             else:
                 self._lose(m.observer)
 
