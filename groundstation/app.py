@@ -368,7 +368,8 @@ class Pipeline:
         cmd = formation.slot_command(
             self.cfg.formation, slot, self.ahead[sysid],
             est.blimps.get(sysid) if est is not None else None,
-            est.blimps.values() if est is not None else ())
+            est.blimps.values() if est is not None else (),
+            est.blimps.get(target) if est is not None and target != est.leader else None)
         following = self.swarm.role(sysid) is Role.FOLLOWER
         track = self.estimate(sysid, target, t_s)
         line = formation.sight_line(est.blimps.get(sysid), est.blimps.get(target),

@@ -86,15 +86,16 @@ class Formation:
     shape: str = "triangle"
     rank_spacing_m: float = 0.9         # each rank of a shape this much farther back
     # Slot keeping from the swarm layout (formation.py slot_command): the follower steers
-    # toward its slot's lateral place, this many rad per m of error, at most slot_turn_max_rad
+    # toward its slot, this many rad per m of error across its nose, at most slot_turn_max_rad
     slot_gain_rad_per_m: float = 0.3
     slot_turn_max_rad: float = 0.12
     slot_bearing_max_rad: float = 0.30  # never asks for the leader nearer the frame edge
     # Separation (formation.py slot_command): two hulls closer than this (hull to hull) push
-    # the follower back by up to separation_range_m and turn it away by up to
-    # separation_turn_rad, over slot keeping
+    # the follower back by up to separation_range_m and turn it by up to separation_turn_rad
+    # so that it moves away, over slot keeping
     separation_margin_m: float = 0.5
     separation_range_m: float = 0.8
+    separation_ahead_max_m: float = 0.4   # one behind it: closer to its target by at most this
     separation_turn_rad: float = 0.15
     # The start-up look-round (formation.look_round_step): the leader turns once round in place
     # at this yaw stick, so that its camera sweeps its followers while they watch it (the

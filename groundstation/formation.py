@@ -177,24 +177,30 @@ class SlotCommand:
 
 
 def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEstimate | None,
-                 others: Iterable[BlimpEstimate]) -> SlotCommand:
+                 others: Iterable[BlimpEstimate],
+                 target: BlimpEstimate | None = None) -> SlotCommand:
     """The range and bearing setpoints of eqs (5) and (8) for a follower at `slot`.
-    Without an observable layout estimate of its own: the slot's, unchanged (the paper's
-    distance/bearing following at the slot: "fallback"). With one:
+    The layout is in the leader's frame; the slot is in the frame of whom the follower follows:
+    `target`, its layout estimate, when that is not the leader (a follow tree), else None.
+    Without an observable layout estimate of its own (or of a target that is not the leader):
+    the slot's, unchanged (the paper's distance/bearing following at the slot: "fallback").
+    With one:
     - separation first: each other blimp placed by the layout, in the follower's body frame
       (dx ahead, dy right), is inside the ellipse of semi-axes (L + m, D + m) (hull length L,
       diameter D, margin m) when q = |(dx / (L + m), dy / (D + m))| < 1; with p = 1 - q, one
-      ahead or beside (dx > -D) pushes the range setpoint back by p * separation_range_m, and
-      every one turns it away by p * separation_turn_rad (nose away from its side);
-    - else slot keeping: the lateral error e = y_slot - y (leader's frame) turns the nose
-      toward the slot by clamp(slot_gain * e, +-slot_turn_max_rad), which moves it sideways
-      while it moves (a blimp moves along its nose);
+      ahead or beside (dx > -D) pushes the range setpoint back by p * separation_range_m and
+      turns the nose toward its side by p * separation_turn_rad (backing off along -nose then
+      carries the follower away), one behind turns the nose away from its side;
+    - else slot keeping: the slot's error across the follower's own nose (the leader's frame's
+      lateral error for a follower turned like its leader) turns the nose toward the slot by
+      clamp(slot_gain * e, +-slot_turn_max_rad), which moves it sideways while it moves (a
+      blimp moves along its nose);
     the bearing setpoint then stays within +-slot_bearing_max_rad."""
-    if own is None or not own.observable:
+    if own is None or not own.observable or (target is not None and not target.observable):
         return SlotCommand(slot.range_m, slot.bearing_rad, "fallback")
     m = f.separation_margin_m
     c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
-    back, turn = 0.0, 0.0
+    back, ahead, turn = 0.0, 0.0, 0.0
     for o in others:
         if o.sysid == own.sysid or not o.placed or not o.position_sigma_m < PLACED_SIGMA_M:
             continue
@@ -211,13 +217,20 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
             back = max(back, push * f.separation_range_m)
             turn += side
         else:
-            turn -= side          # it is ahead and moves on: nose away from the other
+            # the other is behind: it moves on, closer to its target, nose away from the other
+            ahead = max(ahead, push * f.separation_range_m)
+            turn -= side
     lim = f.slot_bearing_max_rad
-    if back > 0.0 or turn != 0.0:
+    if back > 0.0 or ahead > 0.0 or turn != 0.0:
         turn = max(-f.separation_turn_rad, min(f.separation_turn_rad, turn))
         bearing = max(-lim, min(lim, slot.bearing_rad - turn))
-        return SlotCommand(slot.range_m + back, bearing, "separating")
+        step = back if back > 0.0 else -min(ahead, f.separation_ahead_max_m)
+        return SlotCommand(slot.range_m + step, bearing, "separating")
     x_slot, y_slot = slot.position(camera_ahead_m)
+    if target is not None:      # the slot in the target's frame, into the leader's
+        ct, st = math.cos(target.heading_rad), math.sin(target.heading_rad)
+        x_slot, y_slot = (target.x_m + ct * x_slot - st * y_slot,
+                          target.y_m + st * x_slot + ct * y_slot)
     # the slot's error across the follower's own nose: a turn moves it that way as it flies on
     # (for a follower turned like its leader, the leader's frame's lateral error)
     across = -s * (x_slot - own.x_m) + c * (y_slot - own.y_m)

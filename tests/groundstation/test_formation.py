@@ -134,6 +134,41 @@ def test_slots_are_assigned_by_least_distance_and_unplaced_ones_fill_in_order():
     assert formation.assign_slots(slots, (2, 3), AHEAD, {3: right}) == {3: 1, 2: 0}
 
 
+def _crossing(p, q, a, b):
+    """Whether segment p-q crosses segment a-b (proper intersection)."""
+    def side(u, v, w):
+        return (v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0])
+    return side(p, q, a) * side(p, q, b) < 0 and side(a, b, p) * side(a, b, q) < 0
+
+
+def test_slots_are_assigned_so_that_no_two_paths_cross():
+    slots = formation.shape_slots(F, 2)
+    left, right = (s.position(AHEAD) for s in slots)
+    # both on the right (seen after a pivot): blimp 3 is nearly at the right slot, blimp 2
+    # wider and ahead. Greedy by least pair cost gave 3 the right slot (its pair is the
+    # cheapest) and sent 2 past it to the left; the least summed distance gives 2 the right
+    # slot and 3 the left one
+    places = {2: (right[0] + 0.4, right[1] + 0.6), 3: (right[0] - 0.2, right[1] - 0.2)}
+    got = formation.assign_slots(slots, (2, 3), AHEAD, places)
+    assert got == {2: 1, 3: 0}
+    (p2, p3) = places[2], places[3]
+    s2, s3 = (slots[got[k]].position(AHEAD) for k in (2, 3))
+    assert not _crossing(p2, s2, p3, s3)
+    swapped = {2: 0, 3: 1}                     # greedy's answer: more summed distance
+    assert (formation.assignment_cost(got, slots, AHEAD, places)
+            < formation.assignment_cost(swapped, slots, AHEAD, places))
+    # four followers in a scrambled ring: never a crossing pair of paths
+    rng = np.random.default_rng(3)
+    slots4 = formation.shape_slots(F, 4)
+    for _ in range(50):
+        pos = {k: tuple(rng.uniform(-3.0, 1.0, 2)) for k in (2, 3, 4, 5)}
+        got = formation.assign_slots(slots4, (2, 3, 4, 5), AHEAD, pos)
+        assert sorted(got.values()) == [0, 1, 2, 3]
+        paths = [(pos[k], slots4[got[k]].position(AHEAD)) for k in got]
+        assert not any(_crossing(*paths[i], *paths[j])
+                       for i in range(4) for j in range(i + 1, 4))
+
+
 def estimate(sysid, x, y, heading=0.0, observable=True):
     return BlimpEstimate(sysid, x, y, heading, 1.2, np.eye(3) * 0.01, 0.01, True, observable,
                          0.1, 0.1)
@@ -153,26 +188,71 @@ def test_slot_keeping_turns_toward_the_slots_side():
     on = formation.slot_command(F, slot, AHEAD, estimate(2, x, y), [])
     assert on.mode == "slot" and on.bearing_rad == pytest.approx(slot.bearing_rad)
     # too far right: nose left, so the leader is asked further right in the camera
-    right = formation.slot_command(F, slot, AHEAD, estimate(2, x, y + 0.3), [])
-    assert right.bearing_rad == pytest.approx(slot.bearing_rad + F.slot_gain_rad_per_m * 0.3)
+    right = formation.slot_command(F, slot, AHEAD, estimate(2, x, y + 0.1), [])
+    assert right.bearing_rad == pytest.approx(slot.bearing_rad + F.slot_gain_rad_per_m * 0.1)
     far = formation.slot_command(F, slot, AHEAD, estimate(2, x, y + 5.0), [])
     # at most slot_turn_max_rad, and never past slot_bearing_max_rad (the frame edge)
     assert far.bearing_rad == pytest.approx(min(slot.bearing_rad + F.slot_turn_max_rad,
                                                 F.slot_bearing_max_rad))
+    # the error counts across the follower's own nose: one turned 180 deg from its leader,
+    # 0.3 m right of the slot, has the slot on its own right: nose right, the leader further
+    # left in its camera (the leader's frame's lateral error alone steered it the wrong way)
+    back = formation.slot_command(F, slot, AHEAD, estimate(2, x, y + 0.3, heading=math.pi), [])
+    assert back.bearing_rad == pytest.approx(slot.bearing_rad - F.slot_gain_rad_per_m * 0.3)
+    # turned 90 deg right (nose along the leader's y): an error along the leader's x is across
+    side = formation.slot_command(F, slot, AHEAD,
+                                  estimate(2, x + 0.2, y, heading=math.pi / 2), [])
+    assert side.bearing_rad == pytest.approx(slot.bearing_rad - F.slot_gain_rad_per_m * 0.2)
 
 
-def test_separation_backs_off_and_turns_away_and_wins_over_slot_keeping():
+def test_a_follower_of_a_follower_keeps_its_slot_in_its_targets_frame():
+    # blimp 3 follows blimp 2 (a follow tree), which is 2 m right of the leader and turned
+    # 90 deg right. The layout is in the leader's frame; 3's slot is in 2's
+    slot = formation.shape_slots(F, 1)[0]
+    sx, sy = slot.position(AHEAD)
+    tgt = estimate(2, 0.0, 2.0, heading=math.pi / 2)
+    at = (tgt.x_m - sy, tgt.y_m + sx)          # R(90 deg) (sx, sy) + the target's place
+    on = formation.slot_command(F, slot, AHEAD, estimate(3, *at, heading=math.pi / 2), [],
+                                target=tgt)
+    assert on.mode == "slot" and on.bearing_rad == pytest.approx(slot.bearing_rad)
+    # 0.1 m to its own right of that (the leader's -x): nose left, the target further right
+    off = formation.slot_command(F, slot, AHEAD,
+                                 estimate(3, at[0] - 0.1, at[1], heading=math.pi / 2), [],
+                                 target=tgt)
+    assert off.bearing_rad == pytest.approx(slot.bearing_rad + F.slot_gain_rad_per_m * 0.1)
+    # read in the leader's frame instead (the slot behind the leader) it would turn hard
+    wrong = formation.slot_command(F, slot, AHEAD, estimate(3, *at, heading=math.pi / 2), [])
+    assert abs(wrong.bearing_rad - slot.bearing_rad) > 0.1
+    # a target the layout does not have observable: the paper's law at the slot
+    lost = formation.slot_command(F, slot, AHEAD, estimate(3, *at, heading=math.pi / 2), [],
+                                  target=replace(tgt, observable=False))
+    assert lost.mode == "fallback"
+
+
+def test_separation_backs_off_away_and_wins_over_slot_keeping():
     slot = formation.shape_slots(F, 2)[0]
     x, y = slot.position(AHEAD)
     own = estimate(2, x, y)
-    # another follower 0.5 m to its right, level: inside the 0.5 m hull-to-hull margin
+    # another follower 0.5 m to its right, level: inside the 0.5 m hull-to-hull margin. It
+    # backs off with its nose turned toward the other's side (bearing setpoint lower: the
+    # leader further left in its camera), so that moving backwards, along -nose, takes it
+    # left, away; the nose turned away would have backed it into the other
     cmd = formation.slot_command(F, slot, AHEAD, own, [own, estimate(3, x, y + 0.5)])
     assert cmd.mode == "separating"
     assert slot.range_m < cmd.range_m <= slot.range_m + F.separation_range_m
-    assert cmd.bearing_rad > slot.bearing_rad           # nose left: away from it
-    # one well behind it: it turns away, the one behind backs off (not this one)
+    assert cmd.bearing_rad < slot.bearing_rad
+    nose = slot.bearing_rad - cmd.bearing_rad            # > 0: turned right
+    assert -math.sin(nose) < 0                           # -nose's right component: left
+    # one well behind it: it moves on, closer to its target (by at most
+    # separation_ahead_max_m), its nose turned away (flying on carries it away); the one
+    # behind backs off
     behind = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x - 1.0, y + 0.2)])
-    assert behind.mode == "separating" and behind.range_m == slot.range_m
+    assert behind.mode == "separating"
+    assert slot.range_m - F.separation_ahead_max_m <= behind.range_m < slot.range_m
+    assert behind.bearing_rad > slot.bearing_rad         # nose left, away from it
+    # right behind it, nearly touching: the step ahead is bounded
+    close = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x - 0.45, y)])
+    assert close.range_m == pytest.approx(slot.range_m - F.separation_ahead_max_m)
     # far enough apart: slot keeping
     clear = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x, y + 1.0)])
     assert clear.mode == "slot"
