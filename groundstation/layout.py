@@ -47,7 +47,6 @@ class LayoutParams:
     drift_sigma_rad_s: float = 0.002       # a gyro drift rate before anything is known of it
     sideslip_sigma_m_s: float = 0.02       # a blimp flies along its nose: velocity across it
     sideslip_rate_hz: float = 20.0         # that pseudo-measurement this often per blimp
-    sideslip_per_yaw_rate_m: float = 0.1   # ... its sigma grows by this x |yaw rate|
     sideslip_heading_rad: float = 0.5      # ... once its heading is known to this
     pixel_sigma_px: float = 0.7            # detector noise on i and l_f (as estimate.py)
     range_sigma_frac: float = 0.03         # eqs 2-3 range error floor (3.5 % worst, tinted)
@@ -61,7 +60,6 @@ class LayoutParams:
     gate_chi2_2dof: float = 13.82          # p = 0.999
     gate_chi2_1dof: float = 10.83          # p = 0.999
     reinit_after: int = 15                 # gated sightings in a row -> restart the target on them
-    mutual_reinit_after: int = 5           # gated mutual sightings in a row -> the offset anew
     reinit_keeps_heading: bool = True     # ... an observer re-placed on them (else lost)
     replay_s: float = 1.0                  # a measurement up to this old is applied in time order
     telemetry_extrapolate_s: float = 0.5   # yaw extrapolated this far past the last BLIMP_STATE
@@ -126,7 +124,6 @@ class _Along:
     """The along-the-nose pseudo-measurement of blimp sysid at t_s (layout._update_along)."""
     t_s: float
     sysid: int
-    yaw_rate_rad_s: float = 0.0     # its gyro's, from the same BLIMP_STATE
 
 
 @dataclass(frozen=True)
@@ -191,7 +188,7 @@ class SwarmLayout:
             self.yaws[sysid].add(t_s, yaw_rad, yaw_rate_rad_s, height_m)
             if t_s >= self._next_along_s[sysid]:
                 self._next_along_s[sysid] = t_s + 1.0 / self.p.sideslip_rate_hz
-                self._add(_Along(t_s, sysid, yaw_rate_rad_s))
+                self._add(_Along(t_s, sysid))
 
     def on_reboot(self, sysid: int) -> None:
         """A blimp restarted: its gyro yaw starts again from 0, so its offset is unknown again
@@ -524,10 +521,7 @@ class SwarmLayout:
         H[0, a + 4] = -(math.cos(h) * vn + math.sin(h) * ve)
         hx = np.array([[-math.sin(h) * vn + math.cos(h) * ve]])
         z = np.zeros((1, 1))
-        # a blimp turning in place slips: its centre is not where it turns about
-        sigma = self.p.sideslip_sigma_m_s + self.p.sideslip_per_yaw_rate_m * abs(
-            m.yaw_rate_rad_s if math.isfinite(m.yaw_rate_rad_s) else 1.0)
-        R = np.array([[sigma**2]])
+        R = np.array([[self.p.sideslip_sigma_m_s**2]])
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (k, k), ()):
             self._ekf_update(z, R, H, hx, ())
 
@@ -649,21 +643,6 @@ class SwarmLayout:
                 return True
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, key, (0,)):
             self._ekf_update(z, R, H, hx, (0,))
-            return True
-        if self.gated_in_row[key] >= self.p.mutual_reinit_after:
-            # mutual sightings that keep disagreeing: they are geometry, the filter is wrong
-            # (an overconfident offset that drifted off). The less certain offset (never the
-            # reference's) restarts from the measurement, as when it was unknown
-            self.gated_in_row[key] = 0
-            self.counts["reinit"] += 1
-            if o == self.ref or (t != self.ref and P[tb, tb] >= P[ob, ob]):
-                unknown, known, sign = tb, ob, 1.0
-            else:
-                unknown, known, sign = ob, tb, -1.0
-            P[unknown, :] = 0.0
-            P[:, unknown] = 0.0
-            P[unknown, unknown] = var + P[known, known]
-            x[unknown, 0] = wrap(x[known, 0] + sign * z_rad)
             return True
         return False
 
