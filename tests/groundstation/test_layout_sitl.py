@@ -139,14 +139,15 @@ def _look_round_stats(flight, which):
 
 def test_layout_meets_the_bars_while_the_sightings_are_mutual(flight):
     # the first look-round (the leader sweeps its followers while they watch it), from nothing
-    # known: measured 0.05-0.06 m and 1-2 deg
+    # known: measured 0.060 m and 1.2 deg (3 s after it: 0.056 m, 2.0 deg)
     pos, head = _look_round_stats(flight, 0)
     assert pos <= 0.08 and head <= 3.0
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "measured 0.44 m and 13 deg through the second look-round (0.056 m and 1.0 deg with the "
-    "layout's first white acceleration, 0.1 m/s^2): with 0.8 m/s^2 (which the experiment's "
+    "measured 0.57 m and 16.7 deg through the second look-round (both look-rounds together: "
+    "0.056 m and 1.0 deg with the layout's first white acceleration, 0.1 m/s^2; the first alone "
+    "now 0.060 m and 1.2 deg): with 0.8 m/s^2 (which the experiment's "
     "layout error needs, 0.36 -> 0.11 m there) the velocities no longer hold a follower's "
     "heading in 14 s of straight flight, its offset drifts with the gyro (about 1 deg/s "
     "relative here), and the second look-round's mutual sightings are gated against that "

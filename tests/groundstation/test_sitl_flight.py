@@ -38,9 +38,6 @@ def racetrack():
     return samples, collisions, cfg, found
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "regressed by the formation slots (formation.py): seed 1's racetrack gives a distance error "
-    "RMS of 0.266 m (bar 0.25 m) and blimp 3 loses the leader at 56.35 s; not diagnosed yet"))
 @pytest.mark.slow
 @pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
 def test_two_followers_find_and_follow_the_leader_for_60_s(racetrack):
@@ -60,9 +57,6 @@ def test_two_followers_find_and_follow_the_leader_for_60_s(racetrack):
                and samples[-1].follows[k] == 1 for k in (2, 3))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "regressed by the formation slots (formation.py): blimp 3 loses the leader at 56.35 s of "
-    "seed 1's racetrack (74 samples without a valid track); not diagnosed yet"))
 @pytest.mark.slow
 @pytest.mark.skipif(bool(MISSING), reason=MISSING or "ready")
 def test_two_followers_keep_the_leader_in_sight_the_whole_time(racetrack):
