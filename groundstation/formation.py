@@ -166,6 +166,14 @@ def assignment_cost(assignment: Mapping[int, int], slots: Sequence[Slot],
     return total
 
 
+def in_body(own: BlimpEstimate, x_m: float, y_m: float) -> tuple[float, float]:
+    """The point (x_m, y_m) of the leader's frame in own's body frame: (ahead, right) of own's
+    centre [m]."""
+    c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
+    ex, ey = x_m - own.x_m, y_m - own.y_m
+    return c * ex + s * ey, -s * ex + c * ey
+
+
 PLACED_SIGMA_M = 0.5      # a layout position this well known (1 sigma) is used to steer by
 
 
@@ -199,13 +207,11 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
     if own is None or not own.observable or (target is not None and not target.observable):
         return SlotCommand(slot.range_m, slot.bearing_rad, "fallback")
     m = f.separation_margin_m
-    c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
     back, ahead, turn = 0.0, 0.0, 0.0
     for o in others:
         if o.sysid == own.sysid or not o.placed or not o.position_sigma_m < PLACED_SIGMA_M:
             continue
-        ex, ey = o.x_m - own.x_m, o.y_m - own.y_m
-        dx, dy = c * ex + s * ey, -s * ex + c * ey
+        dx, dy = in_body(own, o.x_m, o.y_m)
         q = math.hypot(dx / (HULL_LENGTH_M + m), dy / (HULL_DIAMETER_M + m))
         if q >= 1.0:
             continue
@@ -233,7 +239,7 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
                           target.y_m + st * x_slot + ct * y_slot)
     # the slot's error across the follower's own nose: a turn moves it that way as it flies on
     # (for a follower turned like its leader, the leader's frame's lateral error)
-    across = -s * (x_slot - own.x_m) + c * (y_slot - own.y_m)
+    _, across = in_body(own, x_slot, y_slot)
     turn = max(-f.slot_turn_max_rad, min(f.slot_turn_max_rad, f.slot_gain_rad_per_m * across))
     return SlotCommand(slot.range_m, max(-lim, min(lim, slot.bearing_rad - turn)), "slot")
 
@@ -248,9 +254,8 @@ def sight_line(own: BlimpEstimate | None, target: BlimpEstimate | None,
             or not target.position_sigma_m < PLACED_SIGMA_M
             or not own.heading_sigma_rad < 0.5):
         return None
-    c, s = math.cos(own.heading_rad), math.sin(own.heading_rad)
-    ex, ey = target.x_m - own.x_m, target.y_m - own.y_m
-    dx, dy = c * ex + s * ey - camera_ahead_m, -s * ex + c * ey
+    dx, dy = in_body(own, target.x_m, target.y_m)
+    dx -= camera_ahead_m
     return math.hypot(dx, dy), math.atan2(dy, dx)
 
 
