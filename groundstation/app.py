@@ -261,9 +261,25 @@ class Pipeline:
         blimp right in front, seen past, is no place to follow from)."""
         est = self.estimate(observer, target, t_s)
         f = self.cfg.formation
-        return (est is not None and est.valid and est.seen
+        if (est is not None and est.valid and est.seen
                 and est.distance_sigma_m <= f.range_sigma_max_m
-                and est.distance_m >= JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m)
+                and est.distance_m >= JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m):
+            return True
+        return self._regroup(observer, target)
+
+    def _regroup(self, observer: int, target: int) -> bool:
+        """The last step's swarm layout places target where observer can turn to it and
+        follow: the join range up to regroup_range_max_m, within regroup_turn_max_rad."""
+        f, lay = self.cfg.formation, self._layout_now
+        if f.regroup_turn_max_rad <= 0.0 or lay is None:
+            return False
+        own, tgt = lay.blimps.get(observer), lay.blimps.get(target)
+        if own is None or tgt is None or not own.observable or not tgt.observable:
+            return False
+        line = formation.sight_line(own, tgt, self.ahead[observer])
+        return (line is not None
+                and JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m <= line[0] <= f.regroup_range_max_m
+                and abs(line[1]) <= f.regroup_turn_max_rad)
 
     # -- the control step --------------------------------------------------------------------
 
@@ -378,6 +394,7 @@ class Pipeline:
             following=following, target=target, track=track,
             own_height_m=tel.height_m if tel else None,
             own_pitch_rad=tel.pitch_rad if tel else 0.0,
+            own_yaw_rate_rad_s=tel.yaw_rate_rad_s if tel else None,
             target_height_m=target_tel.height_m if target_tel else None,
             slot_bearing_rad=cmd.bearing_rad, slot_range_m=cmd.range_m, predicted=line)
         st.slot, sp = formation.step(st.slot, self.cfg.gains, self.cfg.formation, sysid, inputs,

@@ -133,6 +133,12 @@ class Formation:
     # old leader's followers follow the old leader, which follows the new one) until it holds
     # a valid track of the new leader, instead of searching for it
     handover_keep_tracks: bool = True
+    # ... and turns to the leader as soon as the swarm layout places it no nearer than the
+    # join range, no farther than regroup_range_max_m and within regroup_turn_max_rad of its
+    # camera's axis (a directed search of a short turn); 0 turns this off (it waits until the
+    # leader comes into its camera by itself)
+    regroup_turn_max_rad: float = 1.6
+    regroup_range_max_m: float = 2.6
     # a searching blimp the layout places within search_close_m straight ahead of its camera
     # (|bearing| < search_close_bearing_rad) backs away instead of turning: too near to be seen
     search_close_m: float = 1.0
@@ -143,6 +149,10 @@ class Formation:
     search_directed_s: float = 5.0
     search_recent_s: float = 3.0
     search_edge_rad: float = 0.3
+    # the directed search's turn: yaw torque (of the yaw loop's limit) per rad of the placed
+    # bearing, less search_directed_damping_s per rad/s of the gyro rate; 0: the scan's torque
+    search_directed_gain_per_rad: float = 2.5
+    search_directed_damping_s: float = 0.8
 
 
 @dataclass(frozen=True)

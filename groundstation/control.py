@@ -149,7 +149,7 @@ def forward_feed_forward(gains: Gains, pitch_cmd_rad: float, v_cmd_m_s: float,
 
 def search_setpoint(sysid: int, gains: Gains, formation: Formation, height_m: float | None,
                     direction: float, searched_s: float = 0.0,
-                    back_away: bool = False) -> Setpoint:
+                    back_away: bool = False, torque_nm: float | None = None) -> Setpoint:
     """SEARCHING: rotate in place (yaw torque toward where the target was last seen), no
     forward force, level pitch, hold height_m (the formation height when None). The caller
     passes a fixed height (the target's, or where the search began), never the blimp's own
@@ -161,7 +161,8 @@ def search_setpoint(sysid: int, gains: Gains, formation: Formation, height_m: fl
     if back_away or (searched_s >= after and (searched_s - after) % after < span):
         return Setpoint(sysid, SetpointMode.FOLLOWER, force_x_n=-gains.search_backoff_n,
                         height_m=height).finite()
-    torque = math.copysign(gains.search_torque_nm, direction if direction != 0 else 1.0)
+    torque = math.copysign(gains.search_torque_nm, direction if direction != 0 else 1.0) \
+        if torque_nm is None else torque_nm
     return Setpoint(sysid, SetpointMode.FOLLOWER, torque_z_nm=torque, height_m=height).finite()
 
 

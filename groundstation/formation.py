@@ -58,6 +58,7 @@ class SlotInputs:
     slot_range_m: float | None = None  # d_setpoint of eq (5) at the slot (None: the paper's)
     # where the swarm layout places the target in this blimp's camera (sight_line), if it does
     predicted: tuple[float, float] | None = None    # (range [m], bearing [rad, > 0 right])
+    own_yaw_rate_rad_s: float | None = None   # its gyro's, fresh telemetry (a directed turn)
 
 
 HULL_LENGTH_M = DEFAULT_ENVELOPE_LENGTH_M   # the envelope's length and diameter (the
@@ -357,7 +358,7 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
     # too near to be seen whole; else (no placement, or nothing found in that window: a wrong
     # layout is not followed for long) the scan toward where it was last seen, or
     # DEFAULT_SEARCH_DIRECTION
-    close = False
+    close, torque = False, None
     direction = state.last_bearing.get(target, DEFAULT_SEARCH_DIRECTION)
     recent = (t_s - state.last_valid_s.get(target, -math.inf) <= formation.search_recent_s
               and abs(direction) >= formation.search_edge_rad)
@@ -365,5 +366,11 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
         rng, direction = inp.predicted
         close = rng < formation.search_close_m and \
             abs(direction) < formation.search_close_bearing_rad
+        if formation.search_directed_gain_per_rad > 0.0 and inp.own_yaw_rate_rad_s is not None:
+            # straight to the placed bearing at up to the yaw loop's torque, braked by the
+            # gyro rate so that it arrives facing it (the handover's law)
+            u = (formation.search_directed_gain_per_rad * direction
+                 - formation.search_directed_damping_s * inp.own_yaw_rate_rad_s)
+            torque = max(-1.0, min(1.0, u)) * gains.yaw.out_max
     return state, search_setpoint(sysid, gains, formation, height, direction, t_s - since,
-                                  back_away=close)
+                                  back_away=close, torque_nm=torque)

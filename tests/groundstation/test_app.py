@@ -24,6 +24,7 @@ from groundstation.app import CameraReader, GroundStation, Pipeline, Telemetry
 from groundstation.cli import main
 from groundstation.config import Formation, sitl_config
 from groundstation.control import SetpointMode
+from groundstation.layout import BlimpEstimate, LayoutEstimate
 from groundstation.pilot import ManualInput, OperatorCommand, OperatorOutput
 from groundstation.swarm import AlertKind, Role
 from tests.groundstation.frames import blank, draw_blimp, hue_bgr, jpeg
@@ -133,6 +134,37 @@ def test_pipeline_switch_with_mutual_visibility(keep, third):
     assert pipe.swarm.leader == 2
     assert (pipe.swarm.role(1), pipe.swarm.follows(1)) == (Role.FOLLOWER, 2)
     assert (pipe.swarm.role(3), pipe.swarm.follows(3)) == third
+
+
+def placed(sysid, x, y, heading=0.0, observable=True):
+    return BlimpEstimate(sysid, x, y, heading, 1.2, np.eye(3) * 0.01, 0.01, True, observable,
+                         0.1, 0.1)
+
+
+REGROUP_CASES = [
+    # (what, blimp 3's place and heading in the leader's frame, its camera may turn to it)
+    ("behind_facing_it", (-2.2, 0.3, 0.0), True),
+    ("beside_it", (-0.6, -1.8, 0.0), True),      # the leader on its right: an 83 deg turn
+    ("facing_away", (-2.2, 0.3, math.pi), False),                     # a 180 deg turn
+    ("too_near", (-1.2, 0.0, 0.0), False),      # 0.8 m ahead of its camera: not seen whole
+    ("too_far", (-3.5, 0.0, 0.0), False),
+    ("not_observable", (-2.2, 0.3, 0.0, False), False),
+]
+
+
+@pytest.mark.parametrize("what,place,regroups", REGROUP_CASES,
+                         ids=[c[0] for c in REGROUP_CASES])
+def test_a_follower_of_a_follower_regroups_where_the_layout_places_the_leader(
+        what, place, regroups):
+    # after a switch blimp 3 follows blimp 1, which follows the new leader 2; without a
+    # camera track of 2, the layout alone says whether a short turn brings 2 into view
+    for turn_max, expect in ((1.6, regroups), (0.0, False)):       # 0: off
+        cfg = sitl_config(3, formation=Formation(regroup_turn_max_rad=turn_max))
+        pipe = Pipeline(cfg)
+        pipe._layout_now = LayoutEstimate(0.0, 2, {2: placed(2, 0.0, 0.0),
+                                                  1: placed(1, -1.9, -0.5),
+                                                  3: placed(3, *place)})
+        assert pipe.can_join(3, 2, 0.0) is expect, (what, turn_max)
 
 
 BAD_INPUTS = [

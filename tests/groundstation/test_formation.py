@@ -355,6 +355,24 @@ def test_directed_search_turns_toward_the_layout_then_scans():
     assert sp.torque_z_nm > 0
 
 
+@pytest.mark.parametrize("bearing,rate,expect", [
+    (-2.0, 0.0, -1.0),        # placed behind on the left: the yaw loop's full torque left
+    (0.2, 0.0, 0.5),          # near the axis: proportional
+    (0.2, 1.0, 0.5 - 0.8),    # turning fast toward it: it brakes
+])
+def test_directed_search_turns_straight_to_the_placed_bearing_and_brakes(bearing, rate,
+                                                                          expect):
+    inp = replace(inputs(following=False, target_height=None), predicted=(2.0, bearing),
+                  own_yaw_rate_rad_s=rate)
+    _, sp = formation.step(formation.SlotState(), G, F, 2, inp, 0.0)
+    assert sp.torque_z_nm == pytest.approx(expect * G.yaw.out_max)
+    # without the gyro's rate, or with the gain 0: the scan's fixed torque toward it
+    for f, r in ((F, None), (replace(F, search_directed_gain_per_rad=0.0), rate)):
+        _, sp = formation.step(formation.SlotState(), G, f, 2,
+                               replace(inp, own_yaw_rate_rad_s=r), 0.0)
+        assert sp.torque_z_nm == pytest.approx(math.copysign(G.search_torque_nm, bearing))
+
+
 def test_directed_search_backs_away_from_a_target_too_near_to_see():
     _, sp = search_step(formation.SlotState(), 0.0, (0.6, 0.1))
     assert sp.force_x_n < 0 and sp.torque_z_nm == 0.0
