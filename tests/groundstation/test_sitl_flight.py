@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from groundstation.config import Formation, sitl_config
@@ -83,7 +84,8 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop(handover):
     is behind): the error stands while the pilot yaws the leader; then the switch; blimp 1
     follows 3 at once, blimp 2 searches for 3 and follows it. With the automatic handover the
     ground station turns the leader (the pilot's yaw stick stays off while the switch is
-    pending) and blimp 2 keeps following blimp 1 through the switch, never searching."""
+    pending) and blimp 2 keeps following blimp 1 through the switch, then turns straight to
+    blimp 3 where the swarm layout places it (a short directed search, no scan)."""
     from groundstation.pilot import PilotParams, ScriptedPilot
     from groundstation.swarm import AlertKind
     from sitl.lockstep import LockstepSession
@@ -124,8 +126,14 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop(handover):
         assert any(turned)                                # the ground station turned it
         # the pilot's stick decays at its slew rate after the request, then stays off
         assert yaw_while_pending and max(yaw_while_pending[10:]) == 0.0
-        assert Role.SEARCHING not in roles_of_2           # blimp 2 never searched
-        assert after[0].follows[2] == 1 and end.follows[1] == 3
+        # blimp 2 keeps following blimp 1 through the switch, then regroups on blimp 3 where
+        # the layout places it: a directed turn, never a scan (each search under 2 s, the
+        # experiment's gap tolerance)
+        assert after[0].follows[2] == 1 and after[0].roles[2] == Role.FOLLOWER
+        searching = [s.t_s for s in after if s.roles[2] == Role.SEARCHING]
+        spans = np.split(np.asarray(searching), np.where(np.diff(searching) > 0.06)[0] + 1)
+        assert searching and max(span[-1] - span[0] for span in spans) < 2.0
+        assert end.follows == {1: 3, 2: 3, 3: 0}
     else:
         assert not any(turned) and max(yaw_while_pending) > 0.5   # the pilot yawed it
         assert Role.SEARCHING in roles_of_2                # the blimp not involved scans...
