@@ -187,7 +187,7 @@ class SlotCommand:
 
 def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEstimate | None,
                  others: Iterable[BlimpEstimate],
-                 target: BlimpEstimate | None = None) -> SlotCommand:
+                 target: BlimpEstimate | None = None, hold: bool = False) -> SlotCommand:
     """The range and bearing setpoints of eqs (5) and (8) for a follower at `slot`.
     The layout is in the leader's frame; the slot is in the frame of whom the follower follows:
     `target`, its layout estimate, when that is not the leader (a follow tree), else None.
@@ -223,8 +223,9 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
             # -nose) carries it away sideways too
             back = max(back, push * f.separation_range_m)
             turn += side
-        else:
+        elif not hold:
             # the other is behind: it moves on, closer to its target, nose away from the other
+            # (not the asked-for new leader: nearer the pivoting leader it is no longer seen)
             ahead = max(ahead, push * f.separation_range_m)
             turn -= side
     lim = f.slot_bearing_max_rad
@@ -233,6 +234,10 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
         bearing = max(-lim, min(lim, slot.bearing_rad - turn))
         step = back if back > 0.0 else -min(ahead, f.separation_ahead_max_m)
         return SlotCommand(slot.range_m + step, bearing, "separating")
+    if hold:
+        # the asked-for new leader while the old one pivots to face it: it stays where it is
+        # (range and bearing, no slot keeping), seen whole, and sends no one across its way
+        return SlotCommand(slot.range_m, 0.0, "holding")
     x_slot, y_slot = slot.position(camera_ahead_m)
     if target is not None:      # the slot in the target's frame, into the leader's
         ct, st = math.cos(target.heading_rad), math.sin(target.heading_rad)
