@@ -112,7 +112,7 @@ class BlimpStatus:
     frozen_since_s: float | None = None  # time of the image the frames keep repeating
     frozen_frames: int = 0
     controller_error: str | None = None  # the last step's exception, while it keeps failing
-    slot_mode: str = ""     # a follower's: "slot", "separating", "holding" or "fallback" (formation.py)
+    slot_mode: str = ""     # a follower's: slot, separating, holding or fallback (formation.py)
 
 
 class Pipeline:

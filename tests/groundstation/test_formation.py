@@ -261,6 +261,25 @@ def test_separation_backs_off_away_and_wins_over_slot_keeping():
     assert formation.slot_command(F, slot, AHEAD, own, [ghost]).mode == "slot"
 
 
+def test_the_asked_for_new_leader_holds_with_its_old_leader_straight_ahead():
+    slot = formation.shape_slots(F, 2)[0]
+    x, y = slot.position(AHEAD)
+    own = estimate(2, x - 0.6, y + 0.5)              # off its slot: slot keeping would steer
+    keep = formation.slot_command(F, slot, AHEAD, own, [])
+    assert keep.mode == "slot" and keep.bearing_rad != slot.bearing_rad
+    hold = formation.slot_command(F, slot, AHEAD, own, [], hold=True)
+    assert (hold.range_m, hold.bearing_rad, hold.mode) == (slot.range_m, 0.0, "holding")
+    # one behind it: it is not moved on toward the pivoting leader (a free follower is)
+    behind = [estimate(3, x - 1.6, y + 0.6)]
+    assert formation.slot_command(F, slot, AHEAD, own, behind).range_m < slot.range_m
+    assert formation.slot_command(F, slot, AHEAD, own, behind, hold=True).range_m \
+        >= slot.range_m
+    # one beside it: it still backs off (separation wins over holding too)
+    beside = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x - 0.6, y + 1.0)],
+                                    hold=True)
+    assert beside.mode == "separating" and beside.range_m > slot.range_m
+
+
 def test_look_round_turns_once_round_then_hands_back():
     lr, yaw, t = formation.LookRound(), 0.3, 0.0
     lr, cmd = formation.look_round_step(lr, F, 1, None, OperatorCommand(vertical=0.2), t)
