@@ -273,8 +273,15 @@ def handover_yaw(f: Formation, line: tuple[float, float] | None,
     a placement (the operator yaws, the paper's way)."""
     if line is None:
         return None
-    stick = f.handover_gain_per_rad * line[1] - f.handover_damping_s * yaw_rate_rad_s
-    return max(-1.0, min(1.0, stick))
+    return turn_stick(f.handover_gain_per_rad, f.handover_damping_s, line[1], yaw_rate_rad_s)
+
+
+def turn_stick(gain_per_rad: float, damping_s: float, bearing_rad: float,
+               yaw_rate_rad_s: float) -> float:
+    """A turn toward a bearing that arrives facing it: gain per rad of the bearing, less
+    damping per rad/s of the gyro rate, within +-1 (the handover's stick, the directed
+    search's share of the yaw loop's torque)."""
+    return max(-1.0, min(1.0, gain_per_rad * bearing_rad - damping_s * yaw_rate_rad_s))
 
 
 @dataclass(frozen=True)
@@ -374,8 +381,8 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
         if formation.search_directed_gain_per_rad > 0.0 and inp.own_yaw_rate_rad_s is not None:
             # straight to the placed bearing at up to the yaw loop's torque, braked by the
             # gyro rate so that it arrives facing it (the handover's law)
-            u = (formation.search_directed_gain_per_rad * direction
-                 - formation.search_directed_damping_s * inp.own_yaw_rate_rad_s)
-            torque = max(-1.0, min(1.0, u)) * gains.yaw.out_max
+            torque = turn_stick(formation.search_directed_gain_per_rad,
+                                formation.search_directed_damping_s, direction,
+                                inp.own_yaw_rate_rad_s) * gains.yaw.out_max
     return state, search_setpoint(sysid, gains, formation, height, direction, t_s - since,
                                   back_away=close, torque_nm=torque)
