@@ -14,8 +14,13 @@ import numpy as np
 import pytest
 
 from groundstation.config import Identity, default_calibration, sitl_config
-from groundstation.estimate import (bearing_only, calibrate, focal_length_px, relative_position,
-                                   side_cut)
+from groundstation.estimate import (
+    bearing_only,
+    calibrate,
+    focal_length_px,
+    relative_position,
+    side_cut,
+)
 from groundstation.vision import BlimpDetector, Target, targets_for
 from tests.groundstation.frames import blank, draw_blimp, hue_bgr, jpeg
 
