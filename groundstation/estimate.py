@@ -124,11 +124,13 @@ def bearing_only(det: Detection, cal: Calibration) -> float:
     return math.atan((det.centre_px[0] - cal.principal_point_px[0]) / cal.focal_px)
 
 
-# The measurement models: [d, psi, y] from eqs (2)-(3), or psi alone (a clipped detection).
+# The measurement models: [d, psi, y] from eqs (2)-(3), [d, psi] from a side cut, or psi alone
+# (any other clipped detection).
 H_FULL = np.zeros((3, 6))
 H_FULL[0, 0] = H_FULL[1, 2] = H_FULL[2, 4] = 1.0
 H_BEARING = np.zeros((1, 6))
 H_BEARING[0, 2] = 1.0
+H_RANGE_BEARING = H_FULL[:2]      # [d, psi]: a side cut (side_cut)
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,7 @@ class TrackParams:
     seen_s: float = 0.4               # "sees" (for the leader switch): an update this recent
     gate_chi2: float = 16.27          # 3 dof, p = 0.999 (11.34 for bearing only would be 1 dof)
     gate_chi2_1dof: float = 10.83     # 1 dof, p = 0.999
+    gate_chi2_2dof: float = 13.82     # 2 dof, p = 0.999
     reinit_after: int = 5             # consecutive gated measurements -> restart on them
     pixel_sigma_px: float = 0.7       # detector noise on i, j and l_f
     range_accel_sigma_m_s2: float = 0.4
@@ -253,11 +256,15 @@ class Track:
                 return False
             cut = side_cut(det, self.cal)
             if cut is not None:
+                # range and bearing (y is left out: the track's y follows the camera's pitch
+                # slowly, and one stale y gated every cut outline of a leader in a turn);
+                # gated, it is taken as a bearing as before, so a track is never kept worse
                 rel = cut.rel
-                R = self._noise(rel, det) + np.diag([cut.distance_sigma_m ** 2,
-                                                     cut.bearing_sigma_rad ** 2, 0.0])
-                z = np.array([[rel.distance_m], [rel.bearing_rad], [rel.y_m]])
-                return self._gated_update(t_s, z, R, H_FULL, self.p.gate_chi2)
+                R = self._noise(rel, det)[:2, :2] + np.diag([cut.distance_sigma_m ** 2,
+                                                             cut.bearing_sigma_rad ** 2])
+                z = np.array([[rel.distance_m], [rel.bearing_rad]])
+                if self._gated_update(t_s, z, R, H_RANGE_BEARING, self.p.gate_chi2_2dof):
+                    return True
             psi = bearing_only(det, self.cal)
             R = np.array([[(self.p.pixel_sigma_px / self.cal.focal_px) ** 2 * 4.0]])
             return self._gated_update(t_s, np.array([[psi]]), R, H_BEARING,

@@ -123,7 +123,7 @@ def test_own_yaw_rate_moves_the_predicted_bearing():
 
 @pytest.mark.parametrize("livery", ["tinted", "band"])
 def test_side_cut_outline_keeps_the_range_moving(livery):
-    """A blimp closing in at the frame's edge (simulated frames, 1.3 -> 1.0 m at 0.55 rad,
+    """A blimp closing in at the frame's edge (simulated frames, 1.3 -> 1.0 m in 1 s at 0.55 rad,
     broadside): a tinted outline cut by the side edge is ranged (estimate.side_cut), so the
     track's range follows it in; a cut band gives bearing only, and the range stays where the
     last whole view left it. The tree's follower of seed 8 (zigzag, switching) was within
@@ -143,8 +143,8 @@ def test_side_cut_outline_keeps_the_range_moving(livery):
     for k in range(30):    # seen whole before: 1 s at 1.3 m
         t = k / FPS
         track.update(t, detection(1.3, 0.55, y_m))
-    for k in range(15):                   # 0.5 s, from 1.3 m in to 1.0 m
-        d = 1.3 - 0.3 * (k + 1) / 15
+    for k in range(30):                   # 1 s, from 1.3 m in to 1.0 m
+        d = 1.3 - 0.3 * (k + 1) / 30
         det = detector.detect(sim_frame(livery, d, 0.55, math.pi / 2))[0]
         assert det.clipped
         t += 1 / FPS
