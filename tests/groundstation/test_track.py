@@ -1,6 +1,7 @@
 """The Kalman filter per (observer, target) pair (issue 5, "Vision"): it estimates the range rate
 that eq (6) needs (no velocity sensor), bridges short dropouts, gates outliers, restarts on a
-target that really moved, and takes clipped detections as bearing only."""
+target that really moved, takes clipped detections as bearing only, and ranges a tinted outline
+cut by one side edge (estimate.side_cut)."""
 
 from __future__ import annotations
 
