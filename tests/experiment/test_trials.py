@@ -3,7 +3,9 @@ ground-station Pipeline in lockstep, followers on camera alone): 3 paired seeds 
 the default course (two right turns) and on the zigzag (right, then left). The wiring is checked
 always; each of the paper's two qualitative claims (switching completes more trials; it has a
 lower area RMSE, Table I) is asserted on a course where the recorded 20-seed campaign of that
-course shows it, and skipped with the measured numbers where it does not (docs/experiment.md)."""
+course shows it (paired: a sign test at 5 % on the seeds only one condition completed, or the
+area RMSE difference's 95 % interval below 0), and skipped with the measured numbers where it
+does not (docs/experiment.md)."""
 
 from __future__ import annotations
 
@@ -37,20 +39,38 @@ def _claim_missing(course: str, claim: str) -> str:
     if SIM_MISSING:
         return SIM_MISSING
     rec = json.loads(COURSES[course][1].read_text())
-    on, off = rec["conditions"]["switch"], rec["conditions"]["noswitch"]
+    on, off, paired = rec["conditions"]["switch"], rec["conditions"]["noswitch"], rec["paired"]
     if claim == "completion":
-        if on["rate"] > off["rate"]:
+        # shown: the seeds only switching completed outweigh those only not switching did by
+        # a one-sided sign test at 5 % (20 of 20 against 19 of 20 shows nothing)
+        wins, losses = paired["only_switch_completed"], paired["only_noswitch_completed"]
+        if sign_test_p(wins, losses) < 0.05:
             return ""
-        got = f"completed {on['completed']}/{on['trials']} vs {off['completed']}/{off['trials']}"
+        got = (f"completed {on['completed']}/{on['trials']} vs {off['completed']}/{off['trials']}"
+               f", only-switch {wins}, only-noswitch {losses}")
     else:
+        # shown: the paired difference's 95 % interval lies below 0
         r_on, r_off = on["area_rmse_m2"]["mean"], off["area_rmse_m2"]["mean"]
-        if r_on < r_off:
+        lo, hi = paired["area_rmse_diff_m2"]["ci95"]
+        if hi < 0.0:
             return ""
-        got = f"area RMSE {r_on:.2f} vs {r_off:.2f} m^2"
+        got = f"area RMSE {r_on:.2f} vs {r_off:.2f} m^2, paired [{lo:+.2f}, {hi:+.2f}]"
     return (f"the simulation does not show it on the {course} course: over {on['trials']} paired "
             f"seeds, switching vs not: {got} (followers keep or re-find the leader without "
             f"switching; each switch costs a mutual-visibility wait and a search; the switched "
             f"formation reshapes: docs/experiment.md)")
+
+
+def sign_test_p(wins: int, losses: int) -> float:
+    """One-sided sign test: the chance of at least `wins` of wins + losses fair coin tosses."""
+    n = wins + losses
+    return sum(math.comb(n, k) for k in range(wins, n + 1)) / 2.0 ** n
+
+
+def test_sign_test():
+    assert sign_test_p(0, 0) == 1.0 and sign_test_p(1, 0) == 0.5
+    assert sign_test_p(5, 0) == pytest.approx(1 / 32) and sign_test_p(4, 0) > 0.05
+    assert sign_test_p(13, 1) < 0.01 and sign_test_p(3, 3) > 0.5
 
 
 _cache: dict[str, list] = {}
