@@ -85,11 +85,12 @@ def side_cut(det: Detection, cal: Calibration) -> SideCut | None:
     between a half of the least and of the widest such width from the edge in view. Eqs (2)-(3)
     are taken at both ends (the perspective correction with each width's aspect); the
     measurement is their mean, with their spread as a uniform's sigma. None for anything
-    else: cut at the top or bottom (l_f is not D), on both sides, or not a silhouette.
+    else: cut at the top or bottom (l_f is not D), on both sides, not a silhouette, or by the
+    edge of a distorting lens's frame (undistorted, that edge is a curve: not measured).
     At 1 m a broadside blimp fills 44 deg of a 70 deg frame, and the followers were left with
     bearing-only measurements (the range frozen) exactly where they needed the range most."""
     if det.method != "silhouette" or not det.body_length_m > det.reference_m \
-            or not det.length_px > 0.0:
+            or not det.length_px > 0.0 or cal.distorted:
         return None
     x, y, w, h = det.bbox_px
     width, height = cal.image_size_px

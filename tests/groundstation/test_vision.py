@@ -259,7 +259,8 @@ def test_sim_side_cut_bearing_beats_the_cut_outlines_centre():
 @pytest.mark.skipif(not HAVE_SITL_CAMERA, reason="sitl.camera (the simulator's renderer) missing")
 def test_side_cut_refuses_what_it_cannot_range():
     """Only a silhouette cut on one side is ranged: a band (its height is not the body's when
-    cut), an outline cut at the top or on both sides, or one not cut at all gives None."""
+    cut), an outline cut at the top or on both sides, one not cut at all, or one in a
+    distorting lens's frame (its edge is a curve once undistorted) gives None."""
     cfg = sitl_config(2, tinted=True)
     cal = cfg.blimp(1).calibration
     det = BlimpDetector(targets_for(1, cfg.blimps)).detect(
@@ -271,5 +272,6 @@ def test_side_cut_refuses_what_it_cannot_range():
     assert side_cut(dataclasses.replace(det, bbox_px=(x, 0, w, h)), cal) is None
     assert side_cut(dataclasses.replace(det, bbox_px=(0, y, width, h)), cal) is None
     assert side_cut(dataclasses.replace(det, bbox_px=(40, y, 60, h)), cal) is None
+    assert side_cut(det, dataclasses.replace(cal, distortion=(-0.12, 0.015, 0.0, 0.0))) is None
     whole = BlimpDetector(targets_for(1, cfg.blimps)).detect(sim_frame("tinted", 1.5, 0.0, 0.0))
     assert not whole[0].clipped and side_cut(whole[0], cal) is None
