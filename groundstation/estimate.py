@@ -8,14 +8,14 @@ and y, estimates the range rate, bridges short dropouts and gates outliers. Time
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 
 from groundstation.config import Calibration
-from groundstation.vision import BORDER_MARGIN_PX, Detection
+from groundstation.vision import Detection
 
 
 def focal_length_px(d0_m: float, l0_f_px: float, l0_m: float) -> float:
@@ -64,74 +64,16 @@ def _silhouette_correction(det: Detection, cal: Calibration, x: float, y: float,
     return x * scale, y * scale, z * scale
 
 
-# side_cut's range sigma at least this share of the range: the perspective correction's view
-# angle is a guess between end-on and broadside (simulated frames at 1.0-1.3 m: within 4.2 %)
-SIDE_CUT_RANGE_FRAC = 0.03
-
-
-@dataclass(frozen=True)
-class SideCut:
-    """A silhouette cut by one side of the frame, ranged from what is left of it (side_cut)."""
-    rel: RelativePosition
-    distance_sigma_m: float    # the unseen part's share of the uncertainty, beside the pixels'
-    bearing_sigma_rad: float
-
-
-def side_cut(det: Detection, cal: Calibration) -> SideCut | None:
-    """Beyond the paper: a tinted envelope cut by the left or the right frame edge only still
-    shows its whole vertical extent (l_f, the diameter D) and one true side edge; only its
-    width, and so its centre, is hidden. Its full outline is between h (seen end-on) and
-    (L / D) h (broadside) wide, and at least as wide as the part in view, so its centre lies
-    between a half of the least and of the widest such width from the edge in view. Eqs (2)-(3)
-    are taken at both ends (the perspective correction with each width's aspect); the
-    measurement is their mean, with their spread as a uniform's sigma. None for anything
-    else: cut at the top or bottom (l_f is not D), on both sides, not a silhouette, or by the
-    edge of a distorting lens's frame (undistorted, that edge is a curve: not measured).
-    At 1 m a broadside blimp fills 44 deg of a 70 deg frame, and the followers were left with
-    bearing-only measurements (the range frozen) exactly where they needed the range most."""
-    if det.method != "silhouette" or not det.body_length_m > det.reference_m \
-            or not det.length_px > 0.0 or cal.distorted:
-        return None
-    x, y, w, h = det.bbox_px
-    width, height = cal.image_size_px
-    if y <= BORDER_MARGIN_PX or y + h >= height - BORDER_MARGIN_PX:
-        return None
-    left = x <= BORDER_MARGIN_PX
-    right = x + w >= width - BORDER_MARGIN_PX
-    if left == right:
-        return None
-    lf = det.length_px
-    least = max(float(w), lf)
-    widest = max(det.body_length_m / det.reference_m * lf, least)
-    ends = []
-    for full in (least, widest):
-        centre = x + full / 2.0 if right else x + w - full / 2.0
-        # the perspective correction reads the aspect from the box's width: the full width's
-        whole = replace(det, centre_px=(centre, det.centre_px[1]),
-                        bbox_px=(x, y, int(round(full)), h), clipped=False)
-        ends.append(relative_position(whole, cal))
-    a, b = ends
-    mean = RelativePosition((a.x_m + b.x_m) / 2.0, (a.y_m + b.y_m) / 2.0,
-                            (a.z_m + b.z_m) / 2.0, (a.distance_m + b.distance_m) / 2.0,
-                            (a.bearing_rad + b.bearing_rad) / 2.0)
-    uniform = 1.0 / math.sqrt(12.0)
-    return SideCut(mean, math.hypot(abs(a.distance_m - b.distance_m) * uniform,
-                                    SIDE_CUT_RANGE_FRAC * mean.distance_m),
-                   abs(a.bearing_rad - b.bearing_rad) * uniform)
-
-
 def bearing_only(det: Detection, cal: Calibration) -> float:
     """psi without l_f: arcsin(x / d) = atan((i - i0) / f), usable for a clipped detection."""
     return math.atan((det.centre_px[0] - cal.principal_point_px[0]) / cal.focal_px)
 
 
-# The measurement models: [d, psi, y] from eqs (2)-(3), [d, psi] from a side cut, or psi alone
-# (any other clipped detection).
+# The measurement models: [d, psi, y] from eqs (2)-(3), or psi alone (a clipped detection).
 H_FULL = np.zeros((3, 6))
 H_FULL[0, 0] = H_FULL[1, 2] = H_FULL[2, 4] = 1.0
 H_BEARING = np.zeros((1, 6))
 H_BEARING[0, 2] = 1.0
-H_RANGE_BEARING = H_FULL[:2]      # [d, psi]: a side cut (side_cut)
 
 
 @dataclass(frozen=True)
@@ -140,7 +82,6 @@ class TrackParams:
     seen_s: float = 0.4               # "sees" (for the leader switch): an update this recent
     gate_chi2: float = 16.27          # 3 dof, p = 0.999 (11.34 for bearing only would be 1 dof)
     gate_chi2_1dof: float = 10.83     # 1 dof, p = 0.999
-    gate_chi2_2dof: float = 13.82     # 2 dof, p = 0.999
     reinit_after: int = 5             # consecutive gated measurements -> restart on them
     pixel_sigma_px: float = 0.7       # detector noise on i, j and l_f
     range_accel_sigma_m_s2: float = 0.4
@@ -255,17 +196,6 @@ class Track:
         if det.clipped:
             if stale:
                 return False
-            cut = side_cut(det, self.cal)
-            if cut is not None:
-                # range and bearing (y is left out: the track's y follows the camera's pitch
-                # slowly, and one stale y gated every cut outline of a leader in a turn);
-                # gated, it is taken as a bearing as before, so a track is never kept worse
-                rel = cut.rel
-                R = self._noise(rel, det)[:2, :2] + np.diag([cut.distance_sigma_m ** 2,
-                                                             cut.bearing_sigma_rad ** 2])
-                z = np.array([[rel.distance_m], [rel.bearing_rad]])
-                if self._gated_update(t_s, z, R, H_RANGE_BEARING, self.p.gate_chi2_2dof):
-                    return True
             psi = bearing_only(det, self.cal)
             R = np.array([[(self.p.pixel_sigma_px / self.cal.focal_px) ** 2 * 4.0]])
             return self._gated_update(t_s, np.array([[psi]]), R, H_BEARING,

@@ -1,7 +1,6 @@
 """The Kalman filter per (observer, target) pair (issue 5, "Vision"): it estimates the range rate
 that eq (6) needs (no velocity sensor), bridges short dropouts, gates outliers, restarts on a
-target that really moved, takes clipped detections as bearing only, and ranges a tinted outline
-cut by one side edge (estimate.side_cut)."""
+target that really moved, and takes clipped detections as bearing only."""
 
 from __future__ import annotations
 
@@ -120,38 +119,3 @@ def test_own_yaw_rate_moves_the_predicted_bearing():
     t = fly(track, 0.0, 2.0, lambda t: 1.5, noise_px=0.0)
     track.update(t + 0.5, None, yaw_rate_rad_s=0.3)
     assert track.estimate(t + 0.5).bearing_rad == pytest.approx(-0.15, abs=0.01)
-
-
-@pytest.mark.parametrize("livery", ["tinted", "band"])
-def test_side_cut_outline_keeps_the_range_moving(livery):
-    """A blimp closing in at the frame's edge (simulated frames, 1.3 -> 1.0 m in 1 s at 0.55 rad,
-    broadside): a tinted outline cut by the side edge is ranged (estimate.side_cut), so the
-    track's range follows it in; a cut band gives bearing only, and the range stays where the
-    last whole view left it. The tree's follower of seed 8 (zigzag, switching) was within
-    0.86 m of its target while its track said 1.56 m, and lost it."""
-    from tests.groundstation.test_vision import HAVE_SITL_CAMERA, sim_frame
-    if not HAVE_SITL_CAMERA:
-        pytest.skip("sitl.camera (the simulator's renderer) missing")
-    from groundstation.config import sitl_config
-    from groundstation.vision import BlimpDetector, targets_for
-
-    cfg = sitl_config(2, tinted=livery == "tinted")
-    cal = cfg.blimp(1).calibration
-    detector = BlimpDetector(targets_for(1, cfg.blimps))
-    track = Track(2, cal)
-    y_m = 0.054            # sim_frame's target height above the camera axis, as it sees it
-    t = 0.0
-    for k in range(30):    # seen whole before: 1 s at 1.3 m
-        t = k / FPS
-        track.update(t, detection(1.3, 0.55, y_m))
-    for k in range(30):                   # 1 s, from 1.3 m in to 1.0 m
-        d = 1.3 - 0.3 * (k + 1) / 30
-        det = detector.detect(sim_frame(livery, d, 0.55, math.pi / 2))[0]
-        assert det.clipped
-        t += 1 / FPS
-        track.update(t, det)
-    est = track.estimate(t)
-    if livery == "tinted":
-        assert est.distance_m == pytest.approx(1.0, abs=0.08)
-    else:
-        assert est.distance_m > 1.2

@@ -5,7 +5,6 @@ distance error <= 5 % at 1.5 m within the field of view."""
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import math
 
@@ -14,13 +13,7 @@ import numpy as np
 import pytest
 
 from groundstation.config import Identity, default_calibration, sitl_config
-from groundstation.estimate import (
-    bearing_only,
-    calibrate,
-    focal_length_px,
-    relative_position,
-    side_cut,
-)
+from groundstation.estimate import calibrate, focal_length_px, relative_position
 from groundstation.vision import BlimpDetector, Target, targets_for
 from tests.groundstation.frames import blank, draw_blimp, hue_bgr, jpeg
 
@@ -209,69 +202,3 @@ def test_sim_band_seen_near_the_axis_is_bearing_only():
     assert len(dets) == 1 and dets[0].clipped
 
 
-
-
-# a tinted blimp near, at the frame's side edge: (distance, bearing, view angle as SIM_CASES)
-SIDE_CUT_CASES = [(d, b, math.radians(a)) for d in (1.0, 1.3) for b in (0.45, 0.55, -0.5, 0.62)
-                  for a in (0, 45, 90, 135)]
-
-
-@pytest.mark.skipif(not HAVE_SITL_CAMERA, reason="sitl.camera (the simulator's renderer) missing")
-@pytest.mark.parametrize("distance,bearing,yaw_rel", SIDE_CUT_CASES)
-def test_sim_side_cut_ranges_a_blimp_the_edge_cuts(distance, bearing, yaw_rel):
-    """A tinted envelope cut by one side edge is ranged from its whole height and its edge in
-    view (estimate.side_cut): within 5 % and 0.10 rad, each within 2.5 of its own sigma (the
-    track weighs it by them). Measured: range within 4.2 %, bearing within 0.09 rad, 2.1
-    sigma."""
-    cut, _ = _side_cut_of(distance, bearing, yaw_rel)
-    assert abs(cut.rel.distance_m - distance) <= 0.05 * distance
-    assert abs(cut.rel.distance_m - distance) <= 2.5 * cut.distance_sigma_m
-    assert abs(cut.rel.bearing_rad - bearing) <= 0.10
-    assert abs(cut.rel.bearing_rad - bearing) <= 2.5 * cut.bearing_sigma_rad
-
-
-def _side_cut_of(distance, bearing, yaw_rel):
-    """(side_cut, bearing_only) of the one detection in a simulated frame, which is clipped."""
-    cfg = sitl_config(2, tinted=True)
-    cal = cfg.blimp(1).calibration
-    dets = BlimpDetector(targets_for(1, cfg.blimps)).detect(
-        sim_frame("tinted", distance, bearing, yaw_rel))
-    assert [d.sysid for d in dets] == [2] and dets[0].clipped
-    cut = side_cut(dets[0], cal)
-    assert cut is not None
-    return cut, bearing_only(dets[0], cal)
-
-
-@pytest.mark.skipif(not HAVE_SITL_CAMERA, reason="sitl.camera (the simulator's renderer) missing")
-def test_sim_side_cut_bearing_beats_the_cut_outlines_centre():
-    """Over the cases above, side_cut's bearing errs less than the centre of the outline in
-    view (what a bearing-only update took, always toward the frame's middle), at worst and on
-    average. Measured: worst 0.09 against 0.18 rad, mean 0.05 against 0.08 rad. (Barely cut
-    and seen end-on, the outline's centre is the nearer one.)"""
-    new, old = [], []
-    for distance, bearing, yaw_rel in SIDE_CUT_CASES:
-        cut, psi = _side_cut_of(distance, bearing, yaw_rel)
-        new.append(abs(cut.rel.bearing_rad - bearing))
-        old.append(abs(psi - bearing))
-    assert max(new) < 0.6 * max(old) and np.mean(new) < 0.7 * np.mean(old), (new, old)
-
-
-@pytest.mark.skipif(not HAVE_SITL_CAMERA, reason="sitl.camera (the simulator's renderer) missing")
-def test_side_cut_refuses_what_it_cannot_range():
-    """Only a silhouette cut on one side is ranged: a band (its height is not the body's when
-    cut), an outline cut at the top or on both sides, one not cut at all, or one in a
-    distorting lens's frame (its edge is a curve once undistorted) gives None."""
-    cfg = sitl_config(2, tinted=True)
-    cal = cfg.blimp(1).calibration
-    det = BlimpDetector(targets_for(1, cfg.blimps)).detect(
-        sim_frame("tinted", 1.0, 0.55, 0.0))[0]
-    assert side_cut(det, cal) is not None
-    x, y, w, h = det.bbox_px
-    width, height = cal.image_size_px
-    assert side_cut(dataclasses.replace(det, method="band"), cal) is None
-    assert side_cut(dataclasses.replace(det, bbox_px=(x, 0, w, h)), cal) is None
-    assert side_cut(dataclasses.replace(det, bbox_px=(0, y, width, h)), cal) is None
-    assert side_cut(dataclasses.replace(det, bbox_px=(40, y, 60, h)), cal) is None
-    assert side_cut(det, dataclasses.replace(cal, distortion=(-0.12, 0.015, 0.0, 0.0))) is None
-    whole = BlimpDetector(targets_for(1, cfg.blimps)).detect(sim_frame("tinted", 1.5, 0.0, 0.0))
-    assert not whole[0].clipped and side_cut(whole[0], cal) is None
