@@ -374,7 +374,7 @@ class Pipeline:
             self.look_round, command = formation.look_round_step(
                 self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
                 command, t_s)
-            command = self._handover(sysid, command, tel)
+            command = self._handover(sysid, command, tel, t_s)
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)
         tel = self.fresh_telemetry(sysid, t_s)
@@ -404,10 +404,11 @@ class Pipeline:
         return sp
 
     def _handover(self, leader: int, command: OperatorCommand,
-                  tel: Telemetry | None) -> OperatorCommand:
-        """The automatic handover (formation.handover_yaw): while a switch is pending, the
-        leader's yaw stick turns it toward where the layout places the new leader, unless the
-        operator moves the forward or yaw stick (then the operator's command stands)."""
+                  tel: Telemetry | None, t_s: float) -> OperatorCommand:
+        """The automatic handover (formation.handover_yaw, handover_brake): while a switch is
+        pending, the leader's yaw stick turns it toward where the layout places the new leader
+        and its forward stick brakes the speed the layout gives it, unless the operator moves
+        the forward or yaw stick (then the operator's command stands)."""
         f, new, est = self.cfg.formation, self.swarm.pending, self._layout_now
         if f.handover != "auto" or not new or est is None or tel is None:
             return command
@@ -421,7 +422,9 @@ class Pipeline:
                 or abs(command.yaw) > formation.OVERRIDE_STICK):
             return command
         self.status[leader].slot_mode = "handover"
-        return replace(command, yaw=yaw)
+        brake = formation.handover_brake(
+            f, self._layout_call(self.layout.forward_speed, leader, t_s))
+        return replace(command, yaw=yaw, forward=brake if brake < 0.0 else command.forward)
 
     def slot_for(self, sysid: int, target: int, t_s: float) -> formation.Slot:
         """This follower's slot among whoever follows target (formation.shape_slots); the

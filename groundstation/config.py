@@ -69,6 +69,8 @@ class Gains:
 SHAPES = ("triangle", "line", "column", "wedge", "paper")
 # Who turns the old leader toward the new one while a switch is pending
 HANDOVERS = ("auto", "operator")
+# [formation] keys whose range is not simply > 0: (lowest, highest)
+FORMATION_BOUNDS = {"handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,13 @@ class Formation:
     handover: str = "auto"
     handover_gain_per_rad: float = 2.5
     handover_damping_s: float = 0.8
+    # ... and may brake it: a reverse forward stick of handover_brake_per_m_s per m/s of the
+    # speed along its nose that the layout estimates (within handover_brake_max of full stick),
+    # so that it pivots in place instead of coasting on through its turn. 0 (the default) turns
+    # it off: it cuts the switch to 2.6 s but brings contacts on LR and the zigzag
+    # (docs/experiment.md "Braking the old leader")
+    handover_brake_per_m_s: float = 0.0
+    handover_brake_max: float = 0.45
     # a pending switch without mutual visibility is given up after this long [s]
     switch_timeout_s: float = 10.0
     # at a switch, a blimp that holds a valid track of whom it follows keeps following it (the
@@ -428,6 +437,10 @@ class _Reader:
             values["handover_keep_tracks"] = self.boolean(data, path, "handover_keep_tracks")
         for f in fields(Formation):
             if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks"):
+                if f.name in FORMATION_BOUNDS:     # 0 allowed: it turns the feature off
+                    lo, hi = FORMATION_BOUNDS[f.name]
+                    values[f.name] = self.number(data, path, f.name, lo=lo, hi=hi)
+                    continue
                 signed = f.name in ("psi_setpoint_rad", "height_offset_m", "slot_bearing_rad")
                 values[f.name] = self.number(data, path, f.name, positive=not signed)
         return Formation(**{**base.__dict__, **values})

@@ -276,6 +276,24 @@ def handover_yaw(f: Formation, line: tuple[float, float] | None,
     return turn_stick(f.handover_gain_per_rad, f.handover_damping_s, line[1], yaw_rate_rad_s)
 
 
+BRAKE_SIGMA_M_S = 0.25   # the handover brakes on a layout speed no less certain than this
+
+
+def handover_brake(f: Formation, speed: tuple[float, float] | None) -> float:
+    """The automatic handover's forward stick for the old leader while it turns: a reverse
+    stick of handover_brake_per_m_s per m/s of the speed along its nose that the layout
+    estimates (SwarmLayout.forward_speed), within handover_brake_max, so that it pivots where
+    it is instead of coasting on (the fins and hull then damp the turn less, and it does not
+    drift away from the new leader it turns to face). 0 when the layout has no speed of it, the
+    speed's sigma is BRAKE_SIGMA_M_S or more, or it is not moving forward: never drives it."""
+    if speed is None or f.handover_brake_per_m_s <= 0.0:
+        return 0.0
+    v, sigma = speed
+    if not (math.isfinite(v) and sigma < BRAKE_SIGMA_M_S) or v <= 0.0:
+        return 0.0
+    return -min(f.handover_brake_max, f.handover_brake_per_m_s * v)
+
+
 def turn_stick(gain_per_rad: float, damping_s: float, bearing_rad: float,
                yaw_rate_rad_s: float) -> float:
     """A turn toward a bearing that arrives facing it: gain per rad of the bearing, less

@@ -716,6 +716,27 @@ class SwarmLayout:
                 and hs < self.p.observable_heading_rad, ps, hs)
         return LayoutEstimate(t_s, self.ref, blimps)
 
+    def forward_speed(self, sysid: int, t_s: float) -> tuple[float, float] | None:
+        """sysid's speed along its own nose [m/s] and that figure's sigma: its velocity in the
+        filter (which a prediction leaves as it is) on its heading at t_s (gyro yaw plus
+        offset). None where the layout has not placed it, has no yaw of it or has not observed
+        its offset: a velocity the filter never measured is its prior, not a speed."""
+        if sysid not in self.index or not self.placed[sysid]:
+            return None
+        if sysid != self.ref and not self._heading_known(sysid):
+            return None
+        yaw = self._yaw(sysid, t_s)
+        if yaw is None:
+            return None
+        a = NB * self.index[sysid]
+        x, P = self.ekf.x, self.ekf.P
+        h = yaw + float(x[a + 4, 0])
+        nose, across = _dir(h), _dir(h + 0.5 * math.pi)
+        v = x[a + 2:a + 4, 0]
+        var = float(nose @ P[a + 2:a + 4, a + 2:a + 4] @ nose)
+        var += float(across @ v) ** 2 * float(P[a + 4, a + 4])   # the heading's share
+        return float(nose @ v), math.sqrt(max(var, 0.0))
+
     def _height(self, s: int, t_s: float) -> tuple[float | None, float]:
         samples = self.yaws[s].samples
         if not samples or t_s - samples[-1][0] > self.p.telemetry_stale_s:

@@ -53,11 +53,15 @@ class Variant:
     arrive_radius_m: float = metrics.ARRIVE_RADIUS_M   # the pilot's "at the waypoint" (0.6 m)
     time_limit_s: float = 150.0
     room: str = "lab"               # sitl.params.ROOM_PRESETS: the course is centred in it
+    # the automatic handover's brake (Formation.handover_brake_per_m_s; 0: off, the default)
+    handover_brake_per_m_s: float = 0.0
 
     def label(self) -> str:
         return (f"turn {self.turn_deg:g} deg {self.turns}, {self.followers} followers, "
                 f"hfov {self.hfov_deg:g} deg, radio {self.radio}, livery {self.livery}"
-                + ("" if self.room == "lab" else f", room {self.room}"))
+                + ("" if self.room == "lab" else f", room {self.room}")
+                + (f", handover brake {self.handover_brake_per_m_s:g}"
+                   if self.handover_brake_per_m_s else ""))
 
     def room_params(self):
         """The room of this variant (a ValueError naming the known rooms for an unknown one)."""
@@ -230,6 +234,9 @@ def _config(v: Variant):
     from groundstation.config import Calibration, focal_from_fov, sitl_config
 
     cfg = sitl_config(v.followers + 1, tinted=(v.livery == "tinted"))
+    if v.handover_brake_per_m_s:
+        cfg = replace(cfg, formation=replace(cfg.formation,
+                                             handover_brake_per_m_s=v.handover_brake_per_m_s))
     w, h = 320, 240
     cal = Calibration(focal_from_fov(w, math.radians(v.hfov_deg)), (w / 2, h / 2), (w, h))
     return replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
@@ -963,6 +970,11 @@ def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser
     ap.add_argument("--room", choices=sorted(ROOM_PRESETS), default=d.room,
                     help="the room the course is centred in (lab: 12 x 8 x 3 m, the paper's "
                          "size; hall: 30 x 20 x 6 m)")
+    ap.add_argument("--handover-brake", type=float, default=d.handover_brake_per_m_s,
+                    metavar="STICK_PER_M_S",
+                    help="the automatic handover brakes the old leader's forward speed (the "
+                         "layout's) by this reverse stick per m/s, at most 0.45 (0: off, the "
+                         "default; docs/experiment.md)")
     return ap
 
 
@@ -971,7 +983,8 @@ def variant_from(args) -> Variant:
                    hfov_deg=args.hfov_deg, radio=args.radio, livery=args.livery,
                    legs_m=tuple(args.legs), cruise=args.cruise,
                    reaction_delay_s=args.reaction_delay, turn_slowdown_rad=args.turn_slowdown,
-                   arrive_radius_m=args.arrive_radius, room=args.room)
+                   arrive_radius_m=args.arrive_radius, room=args.room,
+                   handover_brake_per_m_s=args.handover_brake)
 
 
 def main(argv: Iterable[str] | None = None) -> int:

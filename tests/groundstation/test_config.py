@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from groundstation.config import ConfigError, load_swarm, parse_swarm, sitl_config
+from groundstation.config import ConfigError, Formation, load_swarm, parse_swarm, sitl_config
 
 GOOD = """\
 [swarm]
@@ -105,6 +105,13 @@ ERROR_CASES = [
      6, "formation.handover_keep_tracks", "true or false"),
     ("zero_timeout", ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nswitch_timeout_s = 0"), 6,
      "formation.switch_timeout_s", "> 0"),
+    # a brake beyond full stick, a negative brake gain
+    ("brake_over_full_stick",
+     ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nhandover_brake_max = 1.5"), 6,
+     "formation.handover_brake_max", "[0.0, 1.0]"),
+    ("negative_brake",
+     ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nhandover_brake_per_m_s = -1"), 6,
+     "formation.handover_brake_per_m_s", "[0.0, inf]"),
 ]
 
 
@@ -134,6 +141,10 @@ def test_the_handover_is_read_and_the_default_is_automatic():
                         'handover_keep_tracks = false\nswitch_timeout_s = 6.5')
     f = parse_swarm(text, "swarm.toml").formation
     assert (f.handover, f.handover_keep_tracks, f.switch_timeout_s) == ("operator", False, 6.5)
+    # the handover's brake: off by default (0), read where given
+    assert (Formation().handover_brake_per_m_s, Formation().handover_brake_max) == (0.0, 0.45)
+    text = GOOD.replace("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nhandover_brake_per_m_s = 2")
+    assert parse_swarm(text, "swarm.toml").formation.handover_brake_per_m_s == 2.0
 
 
 def test_missing_file_names_it(tmp_path):

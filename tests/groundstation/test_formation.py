@@ -414,3 +414,16 @@ def test_a_target_lost_near_the_middle_of_the_frame_is_searched_where_the_layout
     s, _ = search_step(s, 0.0, None, tr=track(bearing=0.05))
     s, sp = search_step(s, 1.0, (2.0, -2.0))
     assert sp.torque_z_nm < 0
+
+
+@pytest.mark.parametrize("speed,expect", [
+    ((0.8, 0.05), -0.45),      # coasting on: the most reverse stick it may take
+    ((0.1, 0.05), -0.2),       # slowing: in proportion (2.0 per m/s here)
+    ((-0.2, 0.05), 0.0),       # already backing: it is not driven
+    ((0.8, 0.3), 0.0),         # a speed the layout is not sure of: nothing
+    (None, 0.0),               # no speed at all: nothing
+])
+def test_handover_brake_reverses_only_a_known_forward_speed(speed, expect):
+    braking = replace(F, handover_brake_per_m_s=2.0)
+    assert formation.handover_brake(braking, speed) == pytest.approx(expect)
+    assert formation.handover_brake(F, speed) == 0.0      # off by default

@@ -309,3 +309,32 @@ def test_the_transition_is_constant_velocity_relative_to_the_reference(ref):
             a[r + k, :] = 0.0
         assert np.array_equal(F, want_f)
         assert np.array_equal(Q, a @ q_abs @ a.T)
+
+
+def test_forward_speed_is_the_velocity_along_the_nose_once_the_others_see_it_move():
+    # 1 and 2 face each other, still, and see each other (2's heading known); then the leader
+    # turns north and flies along its nose at 0.5 m/s while 2 (facing east, still) watches it:
+    # the others' sightings give its velocity, the along-the-nose cues the split between them
+    lay = layout((1, 2))
+    offsets = {1: 0.4, 2: -1.2}
+    still = {1: (0.0, 0.0, -0.5 * math.pi), 2: (0.0, -1.5, 0.5 * math.pi)}
+    feed(lay, still, offsets, [(1, 2), (2, 1)], 0.0, 2.0)
+    # (nose to nose, their common speed along that one line is not observable: no sigma test)
+    assert lay.forward_speed(1, 2.0)[0] == pytest.approx(0.0, abs=0.05)
+    flying = {1: (0.0, 0.0, 0.0), 2: still[2]}
+    feed(lay, flying, offsets, [(2, 1)], 2.0, 3.5, velocity={1: (0.5, 0.0)})
+    v, sigma = lay.forward_speed(1, 3.5)
+    assert v == pytest.approx(0.5, abs=0.1) and sigma < 0.15
+    v2, _ = lay.forward_speed(2, 3.5)
+    assert v2 == pytest.approx(0.0, abs=0.1)
+
+
+def test_forward_speed_is_not_made_up():
+    # nobody seen: the reference's speed is its prior (0 with a sigma the handover ignores);
+    # a blimp never placed, or without a yaw, has none
+    lay = layout((1, 2))
+    lay.on_telemetry(1, 0.0, 0.3, 0.0, 1.2)
+    v, sigma = lay.forward_speed(1, 0.5)
+    assert v == 0.0 and sigma >= 0.25
+    assert lay.forward_speed(2, 0.5) is None
+    assert layout((1, 2)).forward_speed(1, 0.5) is None
