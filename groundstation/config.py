@@ -70,7 +70,9 @@ SHAPES = ("triangle", "line", "column", "wedge", "paper")
 # Who turns the old leader toward the new one while a switch is pending
 HANDOVERS = ("auto", "operator")
 # [formation] keys whose range is not simply > 0: (lowest, highest)
-FORMATION_BOUNDS = {"handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0)}
+FORMATION_BOUNDS = {"handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0),
+                    "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
+                    "search_directed_gain_per_rad": (0.0, math.inf)}
 
 
 @dataclass(frozen=True)

@@ -147,6 +147,17 @@ def test_the_handover_is_read_and_the_default_is_automatic():
     assert parse_swarm(text, "swarm.toml").formation.handover_brake_per_m_s == 2.0
 
 
+@pytest.mark.parametrize("key", ["handover_brake_per_m_s", "look_round_stick",
+                                 "regroup_turn_max_rad", "search_directed_gain_per_rad"])
+def test_a_zero_that_turns_a_feature_off_is_accepted(key):
+    # docs/groundstation.md's swarm file: "0 = none", "0 = never" (they were refused as <= 0)
+    text = GOOD.replace("d_setpoint_m = 1.8", f"d_setpoint_m = 1.8\n{key} = 0")
+    assert getattr(parse_swarm(text, "swarm.toml").formation, key) == 0.0
+    with pytest.raises(ConfigError, match="must be within"):
+        parse_swarm(GOOD.replace("d_setpoint_m = 1.8", f"d_setpoint_m = 1.8\n{key} = -0.1"),
+                    "swarm.toml")
+
+
 def test_missing_file_names_it(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_swarm(tmp_path / "nope.toml")
