@@ -1002,6 +1002,9 @@ def main(argv: Iterable[str] | None = None) -> int:
     if args.trials < 1 or not 1 <= v.followers <= 11:
         print("blimp-sitl experiment: --trials >= 1 and --followers in 1..11", file=sys.stderr)
         return 2
+    if not (math.isfinite(v.handover_brake_per_m_s) and v.handover_brake_per_m_s >= 0.0):
+        print("blimp-sitl experiment: --handover-brake must be >= 0 (0: off)", file=sys.stderr)
+        return 2
     specs = specs_for(args.trials, args.seed, args.switch, v)
     try:
         c = course(v)

@@ -195,6 +195,9 @@ def test_command_line_refuses_bad_arguments(capsys):
     assert ex.main(["--trials", "0"]) == 2
     assert ex.main(["--legs", "9", "9", "9"]) == 2
     assert "does not fit" in capsys.readouterr().err
+    for bad in ("-1", "nan"):
+        assert ex.main(["--handover-brake", bad]) == 2
+        assert "--handover-brake must be >= 0" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         ex.main(["--switch", "maybe"])
 
@@ -206,3 +209,11 @@ def test_min_centre_distance_is_the_closest_approach_in_3d():
                     [[0.0, 0.0], [3.0, 0.0], [3.0, 1.2]]])
     h = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.5]])
     assert ex.min_centre_distance_m(h, pos) == pytest.approx(1.3)
+
+
+def test_the_handover_brake_reaches_the_ground_stations_config():
+    # --handover-brake K: the swarm's [formation] handover_brake_per_m_s, off (0) by default
+    assert ex._config(ex.Variant()).formation.handover_brake_per_m_s == 0.0
+    v = ex.variant_from(ex.build_parser().parse_args(["--handover-brake", "2"]))
+    assert ex._config(v).formation.handover_brake_per_m_s == 2.0
+    assert "handover brake 2" in v.label()
