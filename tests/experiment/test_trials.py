@@ -152,6 +152,26 @@ def test_the_automatic_handover_turns_the_old_leader_and_keeps_the_third_on_a_tr
     assert first["all_valid_s"] is None or first["all_valid_s"] - first["switched_s"] > 0.5
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
+def test_the_handover_brake_shortens_the_pivot():
+    """With the handover's brake (off by default; docs/experiment.md "Braking the old leader")
+    the old leader stops instead of coasting through its pivot: each switch of seed 1 happens
+    within issue 16's 3.0 s (measured 2.6 and 2.35 s), where the same seed without it takes
+    3.45 and 3.65 s (the first trial of the default course's campaign, `_results`)."""
+    from sitl import experiment as ex
+
+    braked = ex.run_trial(ex.TrialSpec(seed=1, switch=True,
+                                       variant=ex.Variant(handover_brake_per_m_s=2.0)))
+    plain = next(r for r in _by(_results("default"), True) if r.spec.seed == 1)
+    for result, fast in ((braked, True), (plain, False)):
+        done = [e for e in result.metrics["switch_timeline"] if e["switched_s"] is not None]
+        assert len(done) == 2, result.metrics["switch_timeline"]
+        took = [e["switched_s"] - e["requested_s"] for e in done]
+        assert all((t < 3.0) == fast for t in took), (fast, took)
+    assert braked.metrics["completed"] and braked.collisions == 0
+
+
 CASES = [(c, k) for c in COURSES for k in ("completion", "area_rmse")]
 
 
