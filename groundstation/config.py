@@ -69,8 +69,12 @@ class Gains:
 SHAPES = ("triangle", "line", "column", "wedge", "paper")
 # Who turns the old leader toward the new one while a switch is pending
 HANDOVERS = ("auto", "operator")
-# [formation] keys whose range is not simply > 0: (lowest, highest)
-FORMATION_BOUNDS = {"handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0),
+# [formation] numbers whose range is not simply > 0: (lowest, highest). Signed ones take any
+# finite value; a 0 that turns a feature off is allowed.
+FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
+                    "height_offset_m": (-math.inf, math.inf),
+                    "slot_bearing_rad": (-math.inf, math.inf),
+                    "handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0),
                     "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
                     "search_directed_gain_per_rad": (0.0, math.inf)}
 
@@ -439,12 +443,11 @@ class _Reader:
             values["handover_keep_tracks"] = self.boolean(data, path, "handover_keep_tracks")
         for f in fields(Formation):
             if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks"):
-                if f.name in FORMATION_BOUNDS:     # 0 allowed: it turns the feature off
+                if f.name in FORMATION_BOUNDS:
                     lo, hi = FORMATION_BOUNDS[f.name]
                     values[f.name] = self.number(data, path, f.name, lo=lo, hi=hi)
-                    continue
-                signed = f.name in ("psi_setpoint_rad", "height_offset_m", "slot_bearing_rad")
-                values[f.name] = self.number(data, path, f.name, positive=not signed)
+                else:
+                    values[f.name] = self.number(data, path, f.name, positive=True)
         return Formation(**{**base.__dict__, **values})
 
     def identity(self, data: Any, path: tuple) -> Identity:
