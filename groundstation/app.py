@@ -94,6 +94,9 @@ def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
 
 REASSIGN_EVERY_S = 1.0    # slot assignment reconsidered this often (Pipeline.slot_for) ...
 REASSIGN_GAIN_M = 0.3     # ... and changed only for a gain this large (summed distance)
+TREE_REPLAN_S = 2.0       # the follow tree re-planned this often (Pipeline._plan_tree) ...
+TREE_VIEW_RAD = 0.4        # ... to a blimp it sees, or that the layout places this near its axis
+TREE_HOLD_S = 5.0         # ... a blimp re-targeted no sooner again unless it lost its target
 JOIN_MIN_RANGE_FRACTION = 0.8   # a follower of a follower joins the leader no nearer (can_join)
 
 
@@ -163,6 +166,10 @@ class Pipeline:
         self._next_assign_s: dict[int, float] = {}
         self._assigned_at: dict[int, float] = {}      # per target: the step it was done at
         self._shape: dict[int, tuple[formation.Slot, ...]] = {}
+        # the follow tree (formation.follow_tree), for more followers than the leader takes
+        self._tree_leader = self.swarm.leader
+        self._tree_next_s = 0.0
+        self._tree_changed: dict[int, float] = {}
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -255,17 +262,69 @@ class Pipeline:
         est = self.estimate(observer, target, t_s)
         return est is not None and est.valid
 
-    def can_join(self, observer: int, target: int, t_s: float) -> bool:
-        """observer may take target as whom it follows now: a valid track with a range
+    def can_follow(self, observer: int, target: int, t_s: float) -> bool:
+        """observer could follow target by its camera now: a valid track with a range
         measured (not bearing-only) no nearer than JOIN_MIN_RANGE_FRACTION of d_setpoint (a
         blimp right in front, seen past, is no place to follow from)."""
         est = self.estimate(observer, target, t_s)
         f = self.cfg.formation
-        if (est is not None and est.valid and est.seen
+        return (est is not None and est.valid and est.seen
                 and est.distance_sigma_m <= f.range_sigma_max_m
-                and est.distance_m >= JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m):
+                and est.distance_m >= JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m)
+
+    def can_see(self, observer: int, target: int, t_s: float) -> bool:
+        """observer can follow target by its camera now (can_follow), or the layout places
+        target in its view: no nearer than JOIN_MIN_RANGE_FRACTION of d_setpoint, no farther
+        than regroup_range_max_m, within TREE_VIEW_RAD of its camera's axis (the follow tree's
+        candidates)."""
+        if self.can_follow(observer, target, t_s):
             return True
-        return self._regroup(observer, target)
+        est, f = self._layout_now, self.cfg.formation
+        line = formation.sight_line(est.blimps.get(observer), est.blimps.get(target),
+                                    self.ahead[observer]) if est is not None else None
+        return (line is not None
+                and JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m <= line[0] <= f.regroup_range_max_m
+                and abs(line[1]) <= TREE_VIEW_RAD)
+
+    def can_join(self, observer: int, target: int, t_s: float) -> bool:
+        """observer may take target as whom it follows now: can_follow, or the regroup from
+        the layout."""
+        return self.can_follow(observer, target, t_s) or self._regroup(observer, target)
+
+    @property
+    def tree_active(self) -> bool:
+        """More blimps follow than the leader takes: the follow tree plans who follows whom."""
+        return len(self.cfg.order) - 1 > self.cfg.formation.tree_leader_children
+
+    def _plan_tree(self, t_s: float) -> None:
+        """formation.follow_tree every TREE_REPLAN_S from the layout, while no switch is pending
+        (and from TREE_REPLAN_S after the lead changed): each blimp whose planned target differs
+        is re-targeted, unless it was less than TREE_HOLD_S ago and it still holds a valid
+        track of whom it follows."""
+        leader = self.swarm.leader
+        if not self.tree_active:
+            return
+        if self.swarm.pending or leader != self._tree_leader:
+            self._tree_leader, self._tree_next_s = leader, t_s + TREE_REPLAN_S
+            return
+        est = self._layout_now
+        if t_s < self._tree_next_s or est is None:
+            return
+        self._tree_next_s = t_s + TREE_REPLAN_S
+        followers = tuple(s for s in self.cfg.order if s != leader)
+        places = {s: (est.blimps[s].x_m, est.blimps[s].y_m) for s in followers
+                  if s in est.blimps and est.blimps[s].observable}
+        current = {s: self.swarm.follows(s) for s in followers}
+        plan = formation.follow_tree(self.cfg.formation, leader, followers, places,
+                                     lambda o, g: self.can_see(o, g, t_s), current)
+        for s, target in plan.items():
+            if target == current[s]:
+                continue
+            if (t_s - self._tree_changed.get(s, -math.inf) < TREE_HOLD_S
+                    and self.has_track(s, current[s], t_s)):
+                continue
+            self.swarm.retarget(s, target, t_s)
+            self._tree_changed[s] = t_s
 
     def _regroup(self, observer: int, target: int) -> bool:
         """The last step's swarm layout places target where observer can turn to it and
@@ -309,6 +368,7 @@ class Pipeline:
         self._layout_now = self.layout_at(t_s) if need else None
         self._layout_step_s = t_s if need else None
         self.handover_turning = False
+        self._plan_tree(t_s)
         est = self._layout_now
         lateral = ({k: b.y_m for k, b in est.blimps.items() if b.placed}
                    if est is not None else None)
@@ -373,7 +433,7 @@ class Pipeline:
             tel = self.fresh_telemetry(sysid, t_s)
             self.look_round, command = formation.look_round_step(
                 self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
-                command, t_s)
+                command, t_s, tel.yaw_rate_rad_s if tel else None)
             command = self._handover(sysid, command, tel, t_s)
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)

@@ -77,6 +77,9 @@ FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
                     "handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0),
                     "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
                     "search_directed_gain_per_rad": (0.0, math.inf)}
+# [formation] integers: (lowest, highest)
+FORMATION_INTEGERS = {"tree_leader_children": (1, 32), "tree_children": (1, 32),
+                      "tree_depth_max": (1, 32)}
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,13 @@ class Formation:
     separation_range_m: float = 0.8
     separation_ahead_max_m: float = 0.4   # one behind it: closer to its target by at most this
     separation_turn_rad: float = 0.15
+    # The follow tree (formation.follow_tree): the leader takes at most tree_leader_children
+    # followers, every other blimp at most tree_children, no chain deeper than tree_depth_max;
+    # the others follow a follower ahead of them that they see. Planned only while more blimps
+    # follow than the leader takes (three blimps: both follow the leader, the paper's swarm)
+    tree_leader_children: int = 2
+    tree_children: int = 1
+    tree_depth_max: int = 3
     # The start-up look-round (formation.look_round_step): the leader turns once round in place
     # at this yaw stick, so that its camera sweeps its followers while they watch it (the
     # layout's relative headings, hence the slots); any forward or yaw stick ends it. 0: none
@@ -443,7 +453,10 @@ class _Reader:
             values["handover_keep_tracks"] = self.boolean(data, path, "handover_keep_tracks")
         for f in fields(Formation):
             if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks"):
-                if f.name in FORMATION_BOUNDS:
+                if f.name in FORMATION_INTEGERS:
+                    lo, hi = FORMATION_INTEGERS[f.name]
+                    values[f.name] = self.integer(data, path, f.name, lo=lo, hi=hi)
+                elif f.name in FORMATION_BOUNDS:
                     lo, hi = FORMATION_BOUNDS[f.name]
                     values[f.name] = self.number(data, path, f.name, lo=lo, hi=hi)
                 else:

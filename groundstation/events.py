@@ -108,6 +108,19 @@ class SearchEnded(BlimpEvent):
 
 
 @dataclass(frozen=True)
+class Retargeted(BlimpEvent):
+    """The follow tree was re-planned (formation.follow_tree): the blimp follows another blimp
+    now, one it holds a valid track of."""
+    was_following: int
+    target: int
+    ui_kind: ClassVar[str | None] = "role"
+
+    def text(self) -> str:
+        return (f"blimp {self.blimp} follows blimp {self.target} now (follow tree; was "
+                f"following blimp {self.was_following})")
+
+
+@dataclass(frozen=True)
 class Regrouped(BlimpEvent):
     """A blimp that followed another follower after a switch follows the leader now: it holds
     a valid track of it (swarm.Swarm keep_tracks)."""

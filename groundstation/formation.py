@@ -11,7 +11,7 @@ docs/groundstation.md "Formation shapes, slots and separation".
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -152,6 +152,47 @@ def assign_slots(slots: Sequence[Slot], followers: Sequence[int], camera_ahead_m
     for f in followers:
         if f not in out and free:
             out[f] = free.pop(0)
+    return out
+
+
+def follow_tree(f: Formation, leader: int, followers: Sequence[int],
+                places: Mapping[int, tuple[float, float]], sees: Callable[[int, int], bool],
+                current: Mapping[int, int] | None = None) -> dict[int, int]:
+    """follower -> whom it follows: a tree rooted at the leader, for more followers than the
+    leader takes. The followers the layout places (centres in the leader's frame) are taken
+    nearest the leader first; each may follow a blimp with room (the leader:
+    tree_leader_children; a follower: tree_children, and no deeper than tree_depth_max) that
+    is nearer the leader than itself, a hull length or more ahead of it in the leader's frame,
+    and that it sees (`sees(follower, blimp)`: in its camera, or placed there). It keeps whom
+    it follows now where that is allowed (no flapping), else takes the leader, else the
+    nearest such blimp. A follower that fits nowhere, or that the layout does not place,
+    follows the leader (as without a tree)."""
+    current = current or {}
+    dist = {s: math.hypot(*places[s]) for s in followers if s in places}
+    order = sorted(dist, key=lambda s: (dist[s], followers.index(s)))
+    out: dict[int, int] = {}
+    children = {leader: 0, **{s: 0 for s in followers}}
+    depth = {leader: 0}
+
+    def allowed(s: int, p: int) -> bool:
+        if p == leader:
+            return children[p] < f.tree_leader_children and sees(s, p)
+        return (p in depth and depth[p] < f.tree_depth_max and children[p] < f.tree_children
+                and dist[p] < dist[s] and places[p][0] > places[s][0] + HULL_LENGTH_M
+                and sees(s, p))
+
+    for s in order:
+        now = current.get(s, leader)
+        nearest = sorted((p for p in depth if p != leader),
+                         key=lambda p: math.hypot(places[p][0] - places[s][0],
+                                                  places[p][1] - places[s][1]))
+        parent = next((p for p in (now, leader, *nearest) if p in depth and allowed(s, p)),
+                      leader)
+        out[s] = parent
+        children[parent] += 1
+        depth[s] = depth[parent] + 1
+    for s in followers:
+        out.setdefault(s, leader)
     return out
 
 
@@ -304,28 +345,44 @@ def turn_stick(gain_per_rad: float, damping_s: float, bearing_rad: float,
 
 @dataclass(frozen=True)
 class LookRound:
-    """The start-up look-round of one leader: "pending" (no yaw yet), "turning", or "done"
-    (once round, timed out, overridden by the operator, or the lead passed on)."""
+    """The start-up look-round of one leader: "pending" (no yaw yet), "turning", "returning"
+    (the last quarter: brought to rest on its starting heading), or "done" (back on it, timed
+    out, overridden by the operator, or the lead passed on)."""
     leader: int = 0
     phase: str = "pending"
     turned_rad: float = 0.0
     last_yaw_rad: float | None = None
     since_s: float | None = None
     why: str = ""
+    start_yaw_rad: float | None = None   # the gyro yaw it turned from, and returns to
+    settled_since_s: float | None = None  # on that heading and at rest since
 
 
 OVERRIDE_STICK = 0.05     # a forward or yaw stick beyond this is the operator flying
+# The look-round's last quarter steers back onto the starting heading (turn_stick with the
+# handover's gain and damping) and ends once within these, for LOOK_ROUND_SETTLE_S: a blimp
+# let go at the end of the circle coasts on (its yaw is lightly damped: 130 deg in 10 s
+# measured), and the first leg would begin with the operator turning it back, the followers'
+# slots swinging round with it
+LOOK_ROUND_RETURN_RAD = 0.5 * math.pi
+LOOK_ROUND_SETTLED_RAD = math.radians(3.0)
+LOOK_ROUND_SETTLED_RAD_S = math.radians(3.0)
+LOOK_ROUND_SETTLE_S = 0.5
 
 
 def look_round_step(lr: LookRound, f: Formation, leader: int, yaw_rad: float | None,
-                    command: OperatorCommand, t_s: float) -> tuple[LookRound, OperatorCommand]:
+                    command: OperatorCommand, t_s: float,
+                    yaw_rate_rad_s: float | None = None) -> tuple[LookRound, OperatorCommand]:
     """The leader's command during the start-up look-round: the operator's, with the yaw stick
-    at look_round_stick until the gyro yaw has turned a full circle (the followers hold: the
-    leader turns about its own centre). Its camera sweeps the followers that watch it, so the
-    layout sees each pair mutually (layout._mutual): every relative heading, hence every
-    follower's place and slot, before the leader first moves. Ends at 2 pi, after
-    look_round_timeout_s, at the operator's first forward or yaw stick, or when another
-    blimp leads."""
+    at look_round_stick until the gyro yaw has turned three quarters round, then steered back
+    onto the yaw it started from (turn_stick, the handover's gain and damping on the gyro rate,
+    within +-look_round_stick) until it rests there (within LOOK_ROUND_SETTLED_RAD and
+    LOOK_ROUND_SETTLED_RAD_S for LOOK_ROUND_SETTLE_S): once round, facing where the operator
+    left it (the followers hold: the leader turns about its own centre). Its camera sweeps the
+    followers that watch it, so the layout sees each pair mutually (layout._mutual): every
+    relative heading, hence every follower's place and slot, before the leader first moves.
+    Ends there, after look_round_timeout_s, at the operator's first forward or yaw stick, or
+    when another blimp leads. Without a gyro rate it turns the full circle and lets go."""
     if lr.phase == "done":
         return lr, command
     if f.look_round_stick == 0.0:
@@ -337,14 +394,32 @@ def look_round_step(lr: LookRound, f: Formation, leader: int, yaw_rad: float | N
     if yaw_rad is None:
         return replace(lr, leader=leader), command
     if lr.phase == "pending":
-        lr = replace(lr, leader=leader, phase="turning", last_yaw_rad=yaw_rad, since_s=t_s)
+        lr = replace(lr, leader=leader, phase="turning", last_yaw_rad=yaw_rad, since_s=t_s,
+                     start_yaw_rad=yaw_rad)
     turned = lr.turned_rad + abs(wrap(yaw_rad - lr.last_yaw_rad))
     lr = replace(lr, turned_rad=turned, last_yaw_rad=yaw_rad)
-    if turned >= 2.0 * math.pi:
-        return replace(lr, phase="done", why="once round"), command
     if t_s - lr.since_s > f.look_round_timeout_s:
         return replace(lr, phase="done", why="timed out"), command
-    return lr, replace(command, yaw=f.look_round_stick)
+    rate = yaw_rate_rad_s if yaw_rate_rad_s is not None and math.isfinite(yaw_rate_rad_s) \
+        else None
+    if rate is None or lr.start_yaw_rad is None:
+        if turned >= 2.0 * math.pi:
+            return replace(lr, phase="done", why="once round"), command
+        return lr, replace(command, yaw=f.look_round_stick)
+    if lr.phase == "turning" and turned < 2.0 * math.pi - LOOK_ROUND_RETURN_RAD:
+        return lr, replace(command, yaw=f.look_round_stick)
+    error = wrap(lr.start_yaw_rad - yaw_rad)
+    if abs(error) <= LOOK_ROUND_SETTLED_RAD and abs(rate) <= LOOK_ROUND_SETTLED_RAD_S:
+        since = lr.settled_since_s if lr.settled_since_s is not None else t_s
+        if t_s - since >= LOOK_ROUND_SETTLE_S:
+            return replace(lr, phase="done", why="once round", settled_since_s=since), command
+    else:
+        since = None
+    lim = f.look_round_stick
+    stick = max(-lim, min(lim, turn_stick(f.handover_gain_per_rad, f.handover_damping_s,
+                                          error, rate)))
+    return (replace(lr, phase="returning", settled_since_s=since),
+            replace(command, yaw=stick))
 
 
 def leader_state(state: SlotState, t_s: float) -> SlotState:

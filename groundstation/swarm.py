@@ -19,6 +19,7 @@ from groundstation.events import (
     EventStream,
     Rebooted,
     Regrouped,
+    Retargeted,
     SearchEnded,
     SearchStarted,
     SwarmEvent,
@@ -132,6 +133,7 @@ class SwarmState:
     now_s: float = 0.0                      # the time of the call being handled (events)
     search_since_s: dict[int, float] = field(default_factory=dict)
     alerts: dict[tuple[AlertKind, int], Alert] = field(default_factory=dict)
+    planned: set[int] = field(default_factory=set)   # re-targeted by the follow tree (retarget)
 
 
 # -- the leader-switch table: (phase, event, guard, action, next phase); first match wins ------
@@ -314,6 +316,22 @@ class Swarm:
         self._emit(Rebooted(t_s, sysid, self.s.follows[sysid] if sysid != self.s.leader else 0))
         return self.s.leader
 
+    def retarget(self, sysid: int, target: int, t_s: float) -> None:
+        """The follow tree was re-planned: non-leader sysid follows target now (the planner's
+        tree is rooted at the leader, so no cycle). Its role follows at the next tick; a blimp
+        planned to follow a follower does not re-join the leader by itself (tick's joins) until
+        the lead passes on."""
+        if sysid == self.s.leader or target == sysid or target not in self.s.order:
+            raise ValueError(f"blimp {sysid} cannot follow blimp {target}")
+        was = self.s.follows[sysid]
+        if target == self.s.leader:
+            self.s.planned.discard(sysid)
+        else:
+            self.s.planned.add(sysid)
+        if was != target:
+            self.s.follows[sysid] = target
+            self._emit(Retargeted(t_s, sysid, was, target))
+
     def tick(self, t_s: float, sees: Sees, tracks: Tracks | None = None,
              joins: Tracks | None = None) -> str:
         """Advance the switch (mutual visibility, timeout) and every non-leader's role. joins:
@@ -394,6 +412,7 @@ class Swarm:
         old = self.s.leader
         self.s.leader = new
         self.s.epoch = (self.s.epoch + 1) & 0xFFFF
+        self.s.planned.clear()
         self._clear(AlertKind.LEADER_SELECTION)
         for sysid in self.s.order:
             target = self.s.follows[sysid]
@@ -420,7 +439,7 @@ class Swarm:
             if role not in (Role.FOLLOWER, Role.SEARCHING):
                 continue
             target = self.s.follows[sysid]
-            if target not in (0, leader) and joins(sysid, leader):
+            if target not in (0, leader) and sysid not in self.s.planned and joins(sysid, leader):
                 # it follows a follower and holds a valid track of the leader: it re-joins the
                 # leader (never a cycle: the leader follows nobody)
                 self.s.follows[sysid] = leader

@@ -296,6 +296,42 @@ def test_look_round_turns_once_round_then_hands_back():
     assert lr2 == lr and cmd.yaw == 0.0
 
 
+def test_look_round_brings_the_leader_to_rest_on_its_starting_heading():
+    # a lightly damped yaw (the airframe's: let go at full turn rate it coasts on for many
+    # seconds): yaw'' = a * stick - c * yaw'; the gyro's yaw and rate fed back
+    a, c, dt = 1.2, 0.25, 0.05
+    lr, t, yaw0 = formation.LookRound(), 0.0, 0.4
+    yaw, rate, seen = yaw0, 0.0, 0.0
+    while lr.phase != "done" and t < 30.0:
+        lr, cmd = formation.look_round_step(lr, F, 1, formation.wrap(yaw), OperatorCommand(), t,
+                                            rate)
+        rate += (a * cmd.yaw - c * rate) * dt
+        yaw += rate * dt
+        seen = max(seen, yaw - yaw0)
+        t += dt
+    assert lr.phase == "done" and lr.why == "once round", lr
+    assert seen >= 2 * math.pi - 0.2                # once round: every follower swept
+    assert abs(formation.wrap(yaw - yaw0)) <= formation.LOOK_ROUND_SETTLED_RAD + 0.01
+    assert abs(rate) <= formation.LOOK_ROUND_SETTLED_RAD_S + 0.01
+    # let go there, it stays (within a degree over 10 s); let go at the full circle without
+    # the return (no gyro rate), the same airframe coasts on by tens of degrees
+    drift = yaw
+    for _ in range(200):
+        rate += -c * rate * dt
+        drift += rate * dt
+    assert abs(drift - yaw) < math.radians(1.0)
+    lr, yaw, rate, t = formation.LookRound(), yaw0, 0.0, 0.0
+    while lr.phase != "done":
+        lr, cmd = formation.look_round_step(lr, F, 1, formation.wrap(yaw), OperatorCommand(), t)
+        rate += (a * cmd.yaw - c * rate) * dt
+        yaw += rate * dt
+        t += dt
+    for _ in range(200):
+        rate += -c * rate * dt
+        yaw += rate * dt
+    assert formation.wrap(yaw - yaw0) > math.radians(60.0)
+
+
 @pytest.mark.parametrize("why,leader,command", [
     ("the operator flies", 1, {"forward": 0.3}),
     ("the operator flies", 1, {"yaw": -0.2}),
@@ -427,3 +463,38 @@ def test_handover_brake_reverses_only_a_known_forward_speed(speed, expect):
     braking = replace(F, handover_brake_per_m_s=2.0)
     assert formation.handover_brake(braking, speed) == pytest.approx(expect)
     assert formation.handover_brake(F, speed) == 0.0      # off by default
+
+
+def test_follow_tree_fills_the_leader_then_chains_behind_whom_each_sees():
+    f = replace(Formation(), tree_leader_children=2, tree_children=1, tree_depth_max=2)
+    # a V behind the leader (1): 2 and 3 nearest, 4 behind 2, 5 behind 3, 6 behind 4
+    places = {2: (-1.5, -0.5), 3: (-1.5, 0.5), 4: (-3.0, -0.8), 5: (-3.0, 0.8),
+              6: (-4.5, -1.0)}
+    everyone = lambda o, g: True                                          # noqa: E731
+    tree = formation.follow_tree(f, 1, (2, 3, 4, 5, 6), places, everyone)
+    assert tree[2] == tree[3] == 1
+    assert (tree[4], tree[5]) == (2, 3)           # the nearest with room, ahead of it
+    assert tree[6] == 1                           # 4 is as deep as allowed, 2 and 3 full:
+    deeper = formation.follow_tree(replace(f, tree_depth_max=3), 1, (2, 3, 4, 5, 6), places,
+                                   everyone)      # ... the leader takes it; one deeper, 4 does
+    assert deeper[6] == 4
+    # whom a blimp sees decides: 4 cannot see 2, so it takes 3 (4 and 5 are as near the
+    # leader, the swarm order puts 4 first), and 5 takes 2
+    blind = formation.follow_tree(f, 1, (2, 3, 4, 5, 6), places, lambda o, g: (o, g) != (4, 2))
+    assert blind[4] == 3 and blind[5] == 2
+    # it keeps whom it follows where that is still allowed (no flapping), even if nearer ones
+    # have room: 4 stays behind 3
+    kept = formation.follow_tree(f, 1, (2, 3, 4, 5, 6), places, everyone, {4: 3, 5: 2})
+    assert (kept[4], kept[5]) == (3, 2)
+    # never behind one less than a hull length ahead of it; unplaced: the leader
+    odd = formation.follow_tree(f, 1, (2, 3, 4), {2: (-1.5, 0.0), 3: (-1.4, 0.3),
+                                                  4: (-1.6, 2.0)}, everyone)
+    assert odd == {2: 1, 3: 1, 4: 1}
+    assert formation.follow_tree(f, 1, (2, 3, 4), {}, everyone) == {2: 1, 3: 1, 4: 1}
+    # the result is a tree: every chain ends at the leader within the depth bound
+    for plan in (tree, deeper, blind, kept):
+        for s in plan:
+            hops, b = 0, s
+            while b != 1:
+                b, hops = plan[b], hops + 1
+            assert hops <= 3

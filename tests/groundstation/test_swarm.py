@@ -14,6 +14,7 @@ from groundstation.events import (
     AlertRaised,
     Rebooted,
     Regrouped,
+    Retargeted,
     SearchEnded,
     SearchStarted,
     SwitchCancelled,
@@ -48,7 +49,7 @@ def steady(pairs=ALL, leader=1) -> Swarm:
 
 
 def roles(s: Swarm) -> dict:
-    return {k: (s.role(k).name, s.follows(k)) for k in ORDER}
+    return {k: (s.role(k).name, s.follows(k)) for k in s.s.order}
 
 
 SWITCH_CASES = [
@@ -377,3 +378,28 @@ def test_keep_tracks_a_rebooted_leader_is_not_followed():
 ])
 def test_turn_choice(follows, lateral, side, new):
     assert turn_choice(ORDER, 1, side, follows, lateral) == new
+
+
+def test_retarget_follows_the_planned_blimp_and_says_so():
+    order = (1, 2, 3, 4)
+    s = Swarm(order, 1, search_timeout_s=5.0)
+    every = {(a, b) for a in order for b in order if a != b}
+    s.tick(0.0, sees_from(every))
+    s.retarget(4, 2, 0.5)
+    s.tick(0.55, sees_from(every))
+    assert roles(s)[4] == ("FOLLOWER", 2)
+    assert s.role_message(0)["follows"][:4] == [0, 1, 1, 2]     # BLIMP_SWARM_ROLE says so
+    (ev,) = [e for e in s.events if isinstance(e, Retargeted)]
+    assert (ev.blimp, ev.was_following, ev.target) == (4, 1, 2)
+    # a target it does not see: it searches for it (its role follows at the tick)
+    s.tick(0.6, sees_from(every - {(4, 2)}))
+    assert roles(s)[4] == ("SEARCHING", 2)
+    s.retarget(4, 2, 0.7)                                   # unchanged: no second event
+    assert len([e for e in s.events if isinstance(e, Retargeted)]) == 1
+
+
+@pytest.mark.parametrize("sysid,target", [(1, 2), (2, 2), (2, 9)])
+def test_retarget_refuses_the_leader_itself_and_strangers(sysid, target):
+    s = Swarm((1, 2, 3), 1)
+    with pytest.raises(ValueError):
+        s.retarget(sysid, target, 0.0)
