@@ -113,7 +113,7 @@ class Formation:
     # the others follow a follower ahead of them that they see. Planned only while more blimps
     # follow than the leader takes (three blimps: both follow the leader, the paper's swarm)
     tree_leader_children: int = 2
-    tree_children: int = 1
+    tree_children: int = 2
     tree_depth_max: int = 3
     # The start-up look-round (formation.look_round_step): the leader turns once round in place
     # at this yaw stick, so that its camera sweeps its followers while they watch it (the
