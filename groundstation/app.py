@@ -292,6 +292,13 @@ class Pipeline:
         return self.can_follow(observer, target, t_s) or self._regroup(observer, target)
 
     @property
+    def look_round_returns(self) -> bool:
+        """The look-round brings the leader back to rest on its heading ([formation]
+        look_round_return; "auto": where the follow tree plans)."""
+        mode = self.cfg.formation.look_round_return
+        return mode == "on" or (mode == "auto" and self.tree_active)
+
+    @property
     def tree_active(self) -> bool:
         """More blimps follow than the leader takes: the follow tree plans who follows whom."""
         return len(self.cfg.order) - 1 > self.cfg.formation.tree_leader_children
@@ -433,7 +440,7 @@ class Pipeline:
             tel = self.fresh_telemetry(sysid, t_s)
             self.look_round, command = formation.look_round_step(
                 self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
-                command, t_s, tel.yaw_rate_rad_s if tel else None)
+                command, t_s, tel.yaw_rate_rad_s if tel else None, self.look_round_returns)
             command = self._handover(sysid, command, tel, t_s)
             return operator_setpoint(command, sysid, self.scale)
         target = self.swarm.follows(sysid)

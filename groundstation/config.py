@@ -69,6 +69,9 @@ class Gains:
 SHAPES = ("triangle", "line", "column", "wedge", "paper")
 # Who turns the old leader toward the new one while a switch is pending
 HANDOVERS = ("auto", "operator")
+# Whether the look-round brings the leader back to rest on its starting heading: "auto" where
+# the follow tree plans (more followers than the leader takes), "on", "off"
+LOOK_ROUND_RETURNS = ("auto", "on", "off")
 # [formation] numbers whose range is not simply > 0: (lowest, highest). Signed ones take any
 # finite value; a 0 that turns a feature off is allowed.
 FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
@@ -120,6 +123,12 @@ class Formation:
     # layout's relative headings, hence the slots); any forward or yaw stick ends it. 0: none
     look_round_stick: float = 0.6
     look_round_timeout_s: float = 20.0
+    # ... and brings the leader back to rest on its starting heading (LOOK_ROUND_RETURNS), or
+    # lets go at the full circle, where it coasts on (130 deg in 10 s measured). "auto": only
+    # where the follow tree plans, which needs who is ahead of whom to hold when the leader
+    # sets off; with three blimps the return made every recorded metric worse (the first leg
+    # begins 3.5 s earlier, before the followers have formed up: docs/experiment.md)
+    look_round_return: str = "auto"
     height_m: float = 1.2               # height target when the leader's height is unknown
     height_offset_m: float = 0.0        # follower height = leader height + offset
     control_rate_hz: float = 20.0       # BLIMP_SETPOINT rate to each blimp
@@ -449,10 +458,17 @@ class _Reader:
             if values["handover"] not in HANDOVERS:
                 raise self.fail(path + ("handover",), f"unknown handover "
                                 f"{values['handover']!r} (one of: {', '.join(HANDOVERS)})")
+        if "look_round_return" in data:
+            values["look_round_return"] = self.string(data, path, "look_round_return")
+            if values["look_round_return"] not in LOOK_ROUND_RETURNS:
+                raise self.fail(path + ("look_round_return",), f"unknown look_round_return "
+                                f"{values['look_round_return']!r} (one of: "
+                                f"{', '.join(LOOK_ROUND_RETURNS)})")
         if "handover_keep_tracks" in data:
             values["handover_keep_tracks"] = self.boolean(data, path, "handover_keep_tracks")
         for f in fields(Formation):
-            if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks"):
+            if f.name in data and f.name not in ("shape", "handover", "handover_keep_tracks",
+                                                 "look_round_return"):
                 if f.name in FORMATION_INTEGERS:
                     lo, hi = FORMATION_INTEGERS[f.name]
                     values[f.name] = self.integer(data, path, f.name, lo=lo, hi=hi)

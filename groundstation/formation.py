@@ -359,11 +359,11 @@ class LookRound:
 
 
 OVERRIDE_STICK = 0.05     # a forward or yaw stick beyond this is the operator flying
-# The look-round's last quarter steers back onto the starting heading (turn_stick with the
-# handover's gain and damping) and ends once within these, for LOOK_ROUND_SETTLE_S: a blimp
+# A returning look-round's last quarter steers back onto the starting heading (turn_stick with
+# the handover's gain and damping) and ends once within these, for LOOK_ROUND_SETTLE_S: a blimp
 # let go at the end of the circle coasts on (its yaw is lightly damped: 130 deg in 10 s
-# measured), and the first leg would begin with the operator turning it back, the followers'
-# slots swinging round with it
+# measured), and the first leg begins with the operator turning it back, the followers' slots
+# swinging round with it
 LOOK_ROUND_RETURN_RAD = 0.5 * math.pi
 LOOK_ROUND_SETTLED_RAD = math.radians(3.0)
 LOOK_ROUND_SETTLED_RAD_S = math.radians(3.0)
@@ -372,17 +372,20 @@ LOOK_ROUND_SETTLE_S = 0.5
 
 def look_round_step(lr: LookRound, f: Formation, leader: int, yaw_rad: float | None,
                     command: OperatorCommand, t_s: float,
-                    yaw_rate_rad_s: float | None = None) -> tuple[LookRound, OperatorCommand]:
+                    yaw_rate_rad_s: float | None = None,
+                    returns: bool = False) -> tuple[LookRound, OperatorCommand]:
     """The leader's command during the start-up look-round: the operator's, with the yaw stick
-    at look_round_stick until the gyro yaw has turned three quarters round, then steered back
-    onto the yaw it started from (turn_stick, the handover's gain and damping on the gyro rate,
-    within +-look_round_stick) until it rests there (within LOOK_ROUND_SETTLED_RAD and
-    LOOK_ROUND_SETTLED_RAD_S for LOOK_ROUND_SETTLE_S): once round, facing where the operator
-    left it (the followers hold: the leader turns about its own centre). Its camera sweeps the
-    followers that watch it, so the layout sees each pair mutually (layout._mutual): every
-    relative heading, hence every follower's place and slot, before the leader first moves.
-    Ends there, after look_round_timeout_s, at the operator's first forward or yaw stick, or
-    when another blimp leads. Without a gyro rate it turns the full circle and lets go."""
+    at look_round_stick until the gyro yaw has turned a full circle; then it lets go (the
+    followers hold: the leader turns about its own centre). With `returns` (and a gyro rate):
+    at look_round_stick for three quarters, then steered back onto the yaw it started from
+    (turn_stick, the handover's gain and damping on the gyro rate, within +-look_round_stick)
+    until it rests there (within LOOK_ROUND_SETTLED_RAD and LOOK_ROUND_SETTLED_RAD_S for
+    LOOK_ROUND_SETTLE_S): once round, facing where the operator left it, where let go it
+    coasts on (Formation.look_round_return). Its camera sweeps the followers that watch it, so
+    the layout sees each pair mutually (layout._mutual): every relative heading, hence every
+    follower's place and slot, before the leader first moves. Ends there, after
+    look_round_timeout_s, at the operator's first forward or yaw stick, or when another blimp
+    leads."""
     if lr.phase == "done":
         return lr, command
     if f.look_round_stick == 0.0:
@@ -402,7 +405,7 @@ def look_round_step(lr: LookRound, f: Formation, leader: int, yaw_rad: float | N
         return replace(lr, phase="done", why="timed out"), command
     rate = yaw_rate_rad_s if yaw_rate_rad_s is not None and math.isfinite(yaw_rate_rad_s) \
         else None
-    if rate is None or lr.start_yaw_rad is None:
+    if not returns or rate is None or lr.start_yaw_rad is None:
         if turned >= 2.0 * math.pi:
             return replace(lr, phase="done", why="once round"), command
         return lr, replace(command, yaw=f.look_round_stick)

@@ -158,6 +158,28 @@ def test_a_zero_that_turns_a_feature_off_is_accepted(key):
                     "swarm.toml")
 
 
+def test_the_follow_tree_and_the_look_round_return_are_read():
+    f = parse_swarm(GOOD, "swarm.toml").formation
+    assert (f.tree_leader_children, f.tree_children, f.tree_depth_max,
+            f.look_round_return) == (2, 2, 3, "auto")
+    text = GOOD.replace("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\ntree_leader_children = 3\n'
+                        'tree_children = 1\ntree_depth_max = 2\nlook_round_return = "on"')
+    f = parse_swarm(text, "swarm.toml").formation
+    assert (f.tree_leader_children, f.tree_children, f.tree_depth_max,
+            f.look_round_return) == (3, 1, 2, "on")
+
+
+@pytest.mark.parametrize("line,words", [
+    ("tree_children = 0", "must be within [1, 32]"),
+    ("tree_depth_max = 2.5", "expected an integer"),
+    ('look_round_return = "sometimes"', "unknown look_round_return 'sometimes'"),
+])
+def test_a_bad_tree_or_look_round_key_is_a_clear_error(line, words):
+    with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
+        parse_swarm(GOOD.replace("d_setpoint_m = 1.8", f"d_setpoint_m = 1.8\n{line}"),
+                    "swarm.toml")
+
+
 def test_missing_file_names_it(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_swarm(tmp_path / "nope.toml")

@@ -304,7 +304,7 @@ def test_look_round_brings_the_leader_to_rest_on_its_starting_heading():
     yaw, rate, seen = yaw0, 0.0, 0.0
     while lr.phase != "done" and t < 30.0:
         lr, cmd = formation.look_round_step(lr, F, 1, formation.wrap(yaw), OperatorCommand(), t,
-                                            rate)
+                                            rate, returns=True)
         rate += (a * cmd.yaw - c * rate) * dt
         yaw += rate * dt
         seen = max(seen, yaw - yaw0)
@@ -313,8 +313,8 @@ def test_look_round_brings_the_leader_to_rest_on_its_starting_heading():
     assert seen >= 2 * math.pi - 0.2                # once round: every follower swept
     assert abs(formation.wrap(yaw - yaw0)) <= formation.LOOK_ROUND_SETTLED_RAD + 0.01
     assert abs(rate) <= formation.LOOK_ROUND_SETTLED_RAD_S + 0.01
-    # let go there, it stays (within a degree over 10 s); let go at the full circle without
-    # the return (no gyro rate), the same airframe coasts on by tens of degrees
+    # let go there, it stays (within a degree over 10 s); let go at the full circle (the
+    # look-round without its return), the same airframe coasts on by tens of degrees
     drift = yaw
     for _ in range(200):
         rate += -c * rate * dt
@@ -322,7 +322,8 @@ def test_look_round_brings_the_leader_to_rest_on_its_starting_heading():
     assert abs(drift - yaw) < math.radians(1.0)
     lr, yaw, rate, t = formation.LookRound(), yaw0, 0.0, 0.0
     while lr.phase != "done":
-        lr, cmd = formation.look_round_step(lr, F, 1, formation.wrap(yaw), OperatorCommand(), t)
+        lr, cmd = formation.look_round_step(lr, F, 1, formation.wrap(yaw), OperatorCommand(), t,
+                                            rate)
         rate += (a * cmd.yaw - c * rate) * dt
         yaw += rate * dt
         t += dt
@@ -498,3 +499,12 @@ def test_follow_tree_fills_the_leader_then_chains_behind_whom_each_sees():
             while b != 1:
                 b, hops = plan[b], hops + 1
             assert hops <= 3
+
+
+@pytest.mark.parametrize("mode,blimps,returns", [
+    ("auto", 3, False), ("auto", 4, True), ("on", 3, True), ("off", 6, False)])
+def test_look_round_returns_where_the_follow_tree_plans(mode, blimps, returns):
+    base = sitl_config(blimps)
+    pipe = Pipeline(replace(base, formation=replace(base.formation, look_round_return=mode)))
+    assert pipe.tree_active is (blimps - 1 > base.formation.tree_leader_children)
+    assert pipe.look_round_returns is returns
