@@ -114,8 +114,9 @@ class Formation:
     # The follow tree (formation.follow_tree): the leader takes at most tree_leader_children
     # followers, every other blimp at most tree_children, no chain deeper than tree_depth_max;
     # the others follow a follower ahead of them that they see. Planned only while more blimps
-    # follow than the leader takes (three blimps: both follow the leader, the paper's swarm)
-    tree_leader_children: int = 2
+    # follow than the leader takes (three and four blimps: all follow the leader; with 2 four
+    # blimps completed 16/20 against 18/20, docs/experiment.md "Six blimps")
+    tree_leader_children: int = 3
     tree_children: int = 2
     tree_depth_max: int = 3
     # The start-up look-round (formation.look_round_step): the leader turns once round in place

@@ -172,6 +172,34 @@ def test_the_handover_brake_shortens_the_pivot():
     assert braked.metrics["completed"] and braked.collisions == 0
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
+def test_six_blimps_fly_a_follow_tree():
+    """Six blimps (five followers, the default course, no switching): the ground station plans
+    a follow tree (docs/groundstation.md "The follow tree"): blimps follow followers, every
+    chain ends at the leader within tree_depth_max, and BLIMP_SWARM_ROLE's table is a tree at
+    every step. Seed 1 completes with it; without the tree and the look-round's return (the
+    code before, docs/experiment.md "Six blimps") blimp 2 lost its leader for 2.7 s at 24.8 s."""
+    from groundstation.config import Formation
+    from sitl import experiment as ex
+
+    r = ex.run_trial(ex.TrialSpec(seed=1, switch=False, variant=ex.Variant(followers=5)))
+    follows = np.asarray(r.columns["follows"])
+    order = list(r.order)
+    depth_max = Formation().tree_depth_max
+    deep = 0
+    for row in follows[::10]:
+        parent = dict(zip(order, (int(v) for v in row)))
+        for s in order:
+            hops, b = 0, s
+            while parent[b] != 0:
+                b, hops = parent[b], hops + 1
+                assert hops <= depth_max, (s, parent)
+            deep = max(deep, hops)
+    assert deep >= 2, "no blimp followed a follower"
+    assert r.metrics["completed"], r.metrics["why_not"]
+
+
 CASES = [(c, k) for c in COURSES for k in ("completion", "area_rmse")]
 
 

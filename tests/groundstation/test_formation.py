@@ -502,7 +502,8 @@ def test_follow_tree_fills_the_leader_then_chains_behind_whom_each_sees():
 
 
 @pytest.mark.parametrize("mode,blimps,returns", [
-    ("auto", 3, False), ("auto", 4, True), ("on", 3, True), ("off", 6, False)])
+    ("auto", 3, False), ("auto", 4, False), ("auto", 5, True), ("on", 3, True),
+    ("off", 6, False)])
 def test_look_round_returns_where_the_follow_tree_plans(mode, blimps, returns):
     base = sitl_config(blimps)
     pipe = Pipeline(replace(base, formation=replace(base.formation, look_round_return=mode)))
