@@ -170,6 +170,8 @@ class Pipeline:
         self._tree_leader = self.swarm.leader
         self._tree_next_s = 0.0
         self._tree_changed: dict[int, float] = {}
+        # the slot each non-leader flew at its last control step (the experiment scores it)
+        self.flown_slot: dict[int, formation.Slot] = {}
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -435,6 +437,7 @@ class Pipeline:
         """The leader's from the operator's sticks; every other blimp's from the formation."""
         st = self.status[sysid]
         if self.swarm.role(sysid) is Role.LEADER:
+            self.flown_slot.pop(sysid, None)
             st.slot = formation.leader_state(st.slot, t_s)
             st.slot_mode = ""
             tel = self.fresh_telemetry(sysid, t_s)
@@ -446,7 +449,7 @@ class Pipeline:
         target = self.swarm.follows(sysid)
         tel = self.fresh_telemetry(sysid, t_s)
         target_tel = self.fresh_telemetry(target, t_s) if target in self.status else None
-        slot = self.slot_for(sysid, target, t_s)
+        slot = self.flown_slot[sysid] = self.slot_for(sysid, target, t_s)
         est = self._layout_now
         cmd = formation.slot_command(
             self.cfg.formation, slot, self.ahead[sysid],

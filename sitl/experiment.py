@@ -341,6 +341,11 @@ def run_trial(spec: TrialSpec) -> TrialResult:
             session.samplers.append(lambda now, poses: truth.poses(world.time_us))
         layout_rows = LayoutSampler(session.pipeline, cfg.order)
         session.samplers.append(layout_rows)
+        slots: list[list[tuple[float, float]]] = []   # the slot each blimp flew (range, bearing)
+        nan2 = (math.nan, math.nan)
+        session.samplers.append(lambda now, poses: slots.append(
+            [(lambda sl: (sl.range_m, sl.bearing_rad) if sl else nan2)(
+                session.pipeline.flown_slot.get(k)) for k in cfg.order]))
         try:
             done_at = None
             while session.now_s < v.time_limit_s:
@@ -387,10 +392,38 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     md["contact_s"] = contact_s
     md["min_centre_distance_m"] = min_centre_distance_m(heights, traj.pos_m)
     md["switch_timeline"] = switch_timeline(events, traj, yawing)
+    t_j = m.waypoint_s[0] if math.isfinite(m.waypoint_s[0]) else traj.t_s[-1]
+    window = traj.t_s >= t_j - metrics.BEFORE_TURN_S          # the evaluation window's start
+    md.update(tree_scores(traj, yaws, np.array(slots).reshape(len(samples), len(order), 2),
+                          fol & window[:, None], cam_x))
     lay = layout_rows.score(traj.t_s, m.acquired_s)
     md.update({f"layout_{k}": v for k, v in asdict(lay).items()})
     return TrialResult(spec, md, c, order, cols, swarm_log, collisions,
                        time.perf_counter() - wall0)
+
+
+def tree_scores(traj: metrics.Trajectory, yaws: np.ndarray, slots: np.ndarray,
+                following: np.ndarray, cam_x: float) -> dict:
+    """Issue 17's diagnostics over the samples where a blimp follows in the evaluation window
+    (from 6 s before waypoint j, after the formation formed): the deepest chain
+    (metrics.tree_depth), the RMS of each follower's true distance from its slot by its depth
+    in the tree (metrics.slot_error_m; "1": the leader's followers), and per blimp the share of
+    those samples with its line of sight to whom it follows through a third hull
+    (metrics.sight_blocked)."""
+    order = traj.order
+    depth = metrics.tree_depth(traj.follows, order)
+    err = metrics.slot_error_m(traj.pos_m, yaws, traj.follows, order, slots[..., 0],
+                               slots[..., 1], cam_x)
+    blocked = metrics.sight_blocked(traj.pos_m, yaws, traj.follows, order, cam_x)
+    by_depth = {}
+    for d in sorted(set(depth[following].tolist()) - {-1, 0}):
+        e = err[following & (depth == d)]
+        e = e[np.isfinite(e)]
+        by_depth[str(d)] = float(np.sqrt(np.mean(e ** 2))) if e.size else math.nan
+    occluded = {str(s): float(np.mean(blocked[following[:, k], k]))
+                for k, s in enumerate(order) if following[:, k].any()}
+    return {"tree_depth_max": int(depth[following].max()) if following.any() else 0,
+            "slot_error_rms_by_depth_m": by_depth, "occluded_share": occluded}
 
 
 LAYOUT_KEYS = ("layout_observable_share", "layout_position_rms_m", "layout_heading_rms_deg",

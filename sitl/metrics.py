@@ -86,6 +86,87 @@ def target_bearing(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
     return out
 
 
+HULL_SEMI_AXES_M = (0.4, 0.2)   # the envelope's half length and half diameter (sitl/params.py)
+
+
+def tree_depth(follows: np.ndarray, order: tuple[int, ...]) -> np.ndarray:
+    """(T, N) how many links from each blimp to the leader through whom it follows (0 for the
+    leader, 1 for its followers, 2 for theirs ...); -1 where the chain does not reach a blimp
+    that follows nobody within N links (a cycle, or a target outside the swarm)."""
+    col = {s: k for k, s in enumerate(order)}
+    out = np.full(follows.shape, -1, dtype=int)
+    for i, row in enumerate(follows):
+        for k in range(len(order)):
+            hops, b = 0, k
+            while row[b] != 0 and hops <= len(order) and int(row[b]) in col:
+                b, hops = col[int(row[b])], hops + 1
+            if row[b] == 0:
+                out[i, k] = hops
+    return out
+
+
+def slot_error_m(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
+                 order: tuple[int, ...], slot_range_m: np.ndarray, slot_bearing_rad: np.ndarray,
+                 camera_x_m: float = 0.41) -> np.ndarray:
+    """(T, N) true distance [m] of each follower's centre from its slot: the slot (range r,
+    bearing b of whom it follows, as its camera sees it flying that blimp's heading;
+    groundstation/formation.py Slot) placed at whom it follows, true pose: centre - (a + r cos b)
+    ahead - r sin b to the right (a: camera_x_m). NaN for the leader and where no slot is given
+    (slot_range_m NaN)."""
+    col = {s: k for k, s in enumerate(order)}
+    out = np.full(follows.shape, math.nan)
+    for k in range(len(order)):
+        for target in np.unique(follows[:, k]):
+            if target == 0 or int(target) not in col:
+                continue
+            rows = (follows[:, k] == target) & np.isfinite(slot_range_m[:, k])
+            j = col[int(target)]
+            r, b, h = slot_range_m[rows, k], slot_bearing_rad[rows, k], yaw_rad[rows, j]
+            back, left = camera_x_m + r * np.cos(b), r * np.sin(b)
+            # ahead (cos h, sin h), right (-sin h, cos h) in (north, east)
+            want = pos_m[rows, j] - np.column_stack([back * np.cos(h) - left * np.sin(h),
+                                                     back * np.sin(h) + left * np.cos(h)])
+            out[rows, k] = np.hypot(*(pos_m[rows, k] - want).T)
+    return out
+
+
+def sight_blocked(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
+                  order: tuple[int, ...], camera_x_m: float = 0.41,
+                  semi_axes_m: tuple[float, float] = HULL_SEMI_AXES_M) -> np.ndarray:
+    """(T, N) True where the straight line from a blimp's nose camera to the centre of whom it
+    follows passes through a third blimp's hull, seen from above (its horizontal ellipse:
+    semi-axes a along its heading, b across; heights ignored, so it counts a blimp above or
+    below the line too). False for the leader."""
+    a, b = semi_axes_m
+    col = {s: k for k, s in enumerate(order)}
+    out = np.zeros(follows.shape, dtype=bool)
+    n = len(order)
+    for k in range(n):
+        cam = pos_m[:, k] + camera_x_m * np.column_stack([np.cos(yaw_rad[:, k]),
+                                                          np.sin(yaw_rad[:, k])])
+        tgt_col = np.array([col.get(int(t), -1) for t in follows[:, k]])
+        has = tgt_col >= 0
+        tgt = np.where(has[:, None], pos_m[np.arange(len(tgt_col)), np.maximum(tgt_col, 0)],
+                       cam)
+        for j in range(n):
+            if j == k:
+                continue
+            c, s_ = np.cos(yaw_rad[:, j]), np.sin(yaw_rad[:, j])
+            # the segment in j's body frame, its across axis stretched by a / b: the ellipse
+            # becomes the circle of radius a about the origin
+            p0, p1 = cam - pos_m[:, j], tgt - pos_m[:, j]
+            q0 = np.column_stack([c * p0[:, 0] + s_ * p0[:, 1],
+                                  (-s_ * p0[:, 0] + c * p0[:, 1]) * a / b])
+            q1 = np.column_stack([c * p1[:, 0] + s_ * p1[:, 1],
+                                  (-s_ * p1[:, 0] + c * p1[:, 1]) * a / b])
+            d = q1 - q0
+            t = np.clip(-np.sum(q0 * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-12),
+                        0.0, 1.0)
+            miss = np.hypot(*(q0 + t[:, None] * d).T)
+            out[:, k] |= has & (tgt_col != j) & (miss <= a)
+    return out
+
+
 def rmse(values: np.ndarray, reference: float) -> float:
     """sqrt(mean((values - reference)^2)), NaN for no values."""
     v = np.asarray(values, dtype=float)

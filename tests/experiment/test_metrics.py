@@ -179,3 +179,54 @@ def test_layout_score_by_hand():
     never = metrics.layout_score(t, non_leader, observable & np.array([True, True, False]),
                                  near, pos, head, mode)
     assert math.isnan(never.observable_s)
+
+
+def test_tree_depth_counts_the_links_to_the_leader():
+    order = (1, 2, 3, 4, 5)
+    follows = np.array([[0, 1, 1, 2, 4],        # 2, 3 -> 1; 4 -> 2; 5 -> 4
+                        [0, 1, 4, 3, 1],        # 3 -> 4 -> 3: a cycle
+                        [0, 1, 9, 1, 1]])       # 3 follows a blimp outside the swarm
+    assert metrics.tree_depth(follows, order).tolist() == [[0, 1, 1, 2, 3],
+                                                            [0, 1, -1, -1, 1],
+                                                            [0, 1, -1, 1, 1]]
+
+
+def test_slot_error_is_the_distance_from_the_slot_at_the_true_pose():
+    # leader 1 at the origin facing east (yaw pi/2: north, east coordinates); blimp 2 flies the
+    # slot (r 1.5, b 0.25) of a camera 0.41 m ahead: centre (a + r cos b) behind the leader and
+    # r sin b to its left (the leader seen to the right), i.e. west and north of it
+    a, r, b = 0.41, 1.5, 0.25
+    slot = (-(a + r * math.cos(b)), r * math.sin(b))          # (north, east) for yaw pi/2
+    pos = np.array([[[0.0, 0.0], [r * math.sin(b), -(a + r * math.cos(b))], [0.3, -1.0]]])
+    assert slot == pytest.approx((pos[0, 1, 1], pos[0, 1, 0]))
+    yaw = np.full((1, 3), math.pi / 2)
+    follows = np.array([[0, 1, 2]])
+    rng = np.array([[math.nan, r, math.nan]])
+    brg = np.array([[math.nan, b, math.nan]])
+    err = metrics.slot_error_m(pos, yaw, follows, (1, 2, 3), rng, brg, a)
+    assert err[0, 1] == pytest.approx(0.0, abs=1e-12)
+    assert math.isnan(err[0, 0]) and math.isnan(err[0, 2])      # leader; no slot given
+    moved = pos.copy()
+    moved[0, 1] += (0.3, 0.4)
+    assert metrics.slot_error_m(moved, yaw, follows, (1, 2, 3), rng, brg, a)[0, 1] \
+        == pytest.approx(0.5)
+
+
+def test_sight_blocked_by_a_third_hull_seen_from_above():
+    order = (1, 2, 3)
+    follows = np.array([[0, 1, 1]])
+    yaw = np.zeros((1, 3))                                     # all face north
+    # 3 sits 3 m behind the leader; 2 right between them: its hull crosses 3's sight line
+    between = np.array([[[0.0, 0.0], [-1.5, 0.0], [-3.0, 0.0]]])
+    assert metrics.sight_blocked(between, yaw, follows, order).tolist() == [[False, False, True]]
+    # 2 beside the line by more than its half diameter (0.2 m): clear; turned broadside
+    # (its half length, 0.4 m, across the line) the same offset of 0.3 m blocks
+    beside = between.copy()
+    beside[0, 1, 1] = 0.3
+    assert not metrics.sight_blocked(beside, yaw, follows, order)[0, 2]
+    broadside = yaw.copy()
+    broadside[0, 1] = math.pi / 2
+    assert metrics.sight_blocked(beside, broadside, follows, order)[0, 2]
+    # a blimp beyond whom it follows, or behind the camera, never blocks
+    beyond = np.array([[[0.0, 0.0], [1.5, 0.0], [-3.0, 0.0]]])
+    assert not metrics.sight_blocked(beyond, yaw, follows, order).any()

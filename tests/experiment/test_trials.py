@@ -189,7 +189,7 @@ def test_six_blimps_fly_a_follow_tree():
     depth_max = Formation().tree_depth_max
     deep = 0
     for row in follows[::10]:
-        parent = dict(zip(order, (int(v) for v in row)))
+        parent = dict(zip(order, (int(v) for v in row), strict=True))
         for s in order:
             hops, b = 0, s
             while parent[b] != 0:
