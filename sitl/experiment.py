@@ -737,8 +737,30 @@ def condition_summary(results: list) -> dict:
                 row[key] = {"mean": m, "ci95": [a, b]}
         if sw and any("switch_timeline" in r for r in rs):
             row["switch_phases"] = switch_phases(rs)
+        tree = tree_summary(rs)
+        if tree:
+            row["tree"] = tree
         out[cond] = row
     return out
+
+
+def tree_summary(rows: list[dict]) -> dict | None:
+    """Over a condition's trials that flew a follow tree (tree_depth_max 2 or more; None when
+    none did, as with three blimps): the deepest chain, the mean over trials of each depth's
+    slot error RMS, and the mean occluded share over blimps and trials (tree_scores)."""
+    rs = [r for r in rows if r.get("tree_depth_max", 0) >= 2]
+    if not rs:
+        return None
+    by_depth: dict[str, list[float]] = {}
+    for r in rs:
+        for d, v in r.get("slot_error_rms_by_depth_m", {}).items():
+            if math.isfinite(v):
+                by_depth.setdefault(d, []).append(v)
+    occ = [v for r in rs for v in r.get("occluded_share", {}).values()]
+    return {"trials": len(rs), "depth_max": max(r["tree_depth_max"] for r in rs),
+            "slot_error_rms_by_depth_m": {d: float(np.mean(v))
+                                          for d, v in sorted(by_depth.items())},
+            "occluded_share": float(np.mean(occ)) if occ else math.nan}
 
 
 def paired_summary(results: list) -> dict | None:
@@ -829,6 +851,16 @@ def table(results: list[TrialResult], max_rows: int = 30) -> str:
                      f"{mean('layout_heading_rms_deg'):.1f} deg, all observable by "
                      f"{mean('layout_observable_s'):.1f} s, slot fallback "
                      f"{mean('layout_fallback_share', 100):.0f}%")
+    for name, row in summ.items():
+        tree = row.get("tree")
+        if not tree:
+            continue
+        errs = ", ".join(f"depth {d} {v:.2f} m"
+                         for d, v in tree["slot_error_rms_by_depth_m"].items())
+        lines.append(f"{name} follow tree ({tree['trials']} trials, means): chains up to "
+                     f"{tree['depth_max']} links; slot error RMS {errs}; the sight line "
+                     f"through a third hull in {tree['occluded_share'] * 100:.0f}% of follower "
+                     f"samples")
     pair = paired_summary(results)
     if pair:
         d = pair["area_rmse_diff_m2"]

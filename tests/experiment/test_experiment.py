@@ -217,3 +217,18 @@ def test_the_handover_brake_reaches_the_ground_stations_config():
     v = ex.variant_from(ex.build_parser().parse_args(["--handover-brake", "2"]))
     assert ex._config(v).formation.handover_brake_per_m_s == 2.0
     assert "handover brake 2" in v.label()
+
+
+def test_the_tree_summary_averages_the_trials_that_flew_a_tree():
+    flat = {"tree_depth_max": 1, "slot_error_rms_by_depth_m": {"1": 0.5},
+            "occluded_share": {"2": 0.0, "3": 0.0}}
+    tree_a = {"tree_depth_max": 2, "slot_error_rms_by_depth_m": {"1": 3.0, "2": 1.0},
+              "occluded_share": {"2": 0.1, "3": 0.3}}
+    tree_b = {"tree_depth_max": 3, "slot_error_rms_by_depth_m": {"1": 2.0, "2": math.nan,
+                                                                 "3": 1.5},
+              "occluded_share": {"2": 0.2, "3": 0.2}}
+    assert ex.tree_summary([flat, {}]) is None        # three blimps, or an older trial's JSON
+    got = ex.tree_summary([flat, tree_a, tree_b])
+    assert got["trials"] == 2 and got["depth_max"] == 3
+    assert got["slot_error_rms_by_depth_m"] == {"1": 2.5, "2": 1.0, "3": 1.5}   # NaN left out
+    assert got["occluded_share"] == pytest.approx(0.2)
