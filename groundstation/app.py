@@ -281,12 +281,18 @@ class Pipeline:
         candidates)."""
         if self.can_follow(observer, target, t_s):
             return True
-        est, f = self._layout_now, self.cfg.formation
+        est = self._layout_now
         line = formation.sight_line(est.blimps.get(observer), est.blimps.get(target),
                                     self.ahead[observer]) if est is not None else None
+        return self._in_reach(line, TREE_VIEW_RAD)
+
+    def _in_reach(self, line: tuple[float, float] | None, bearing_max_rad: float) -> bool:
+        """A layout sight line (range, bearing) to a blimp one could follow: the join range up
+        to regroup_range_max_m, within bearing_max_rad of the camera's axis."""
+        f = self.cfg.formation
         return (line is not None
                 and JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m <= line[0] <= f.regroup_range_max_m
-                and abs(line[1]) <= TREE_VIEW_RAD)
+                and abs(line[1]) <= bearing_max_rad)
 
     def can_join(self, observer: int, target: int, t_s: float) -> bool:
         """observer may take target as whom it follows now: can_follow, or the regroup from
@@ -344,10 +350,8 @@ class Pipeline:
         own, tgt = lay.blimps.get(observer), lay.blimps.get(target)
         if own is None or tgt is None or not own.observable or not tgt.observable:
             return False
-        line = formation.sight_line(own, tgt, self.ahead[observer])
-        return (line is not None
-                and JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m <= line[0] <= f.regroup_range_max_m
-                and abs(line[1]) <= f.regroup_turn_max_rad)
+        return self._in_reach(formation.sight_line(own, tgt, self.ahead[observer]),
+                              f.regroup_turn_max_rad)
 
     # -- the control step --------------------------------------------------------------------
 

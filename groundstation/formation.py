@@ -405,7 +405,7 @@ def look_round_step(lr: LookRound, f: Formation, leader: int, yaw_rad: float | N
         return replace(lr, phase="done", why="timed out"), command
     rate = yaw_rate_rad_s if yaw_rate_rad_s is not None and math.isfinite(yaw_rate_rad_s) \
         else None
-    if not returns or rate is None or lr.start_yaw_rad is None:
+    if not returns or rate is None:
         if turned >= 2.0 * math.pi:
             return replace(lr, phase="done", why="once round"), command
         return lr, replace(command, yaw=f.look_round_stick)

@@ -342,10 +342,12 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         layout_rows = LayoutSampler(session.pipeline, cfg.order)
         session.samplers.append(layout_rows)
         slots: list[list[tuple[float, float]]] = []   # the slot each blimp flew (range, bearing)
-        nan2 = (math.nan, math.nan)
-        session.samplers.append(lambda now, poses: slots.append(
-            [(lambda sl: (sl.range_m, sl.bearing_rad) if sl else nan2)(
-                session.pipeline.flown_slot.get(k)) for k in cfg.order]))
+
+        def flown(now: float, poses: dict) -> None:
+            got = [session.pipeline.flown_slot.get(k) for k in cfg.order]
+            slots.append([(g.range_m, g.bearing_rad) if g else (math.nan, math.nan)
+                          for g in got])
+        session.samplers.append(flown)
         try:
             done_at = None
             while session.now_s < v.time_limit_s:

@@ -130,6 +130,15 @@ def slot_error_m(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
     return out
 
 
+def _stretched_body(p: np.ndarray, centre: np.ndarray, yaw: np.ndarray,
+                    stretch: float) -> np.ndarray:
+    """(T, 2) points p (north, east) relative to centre in the body frame of heading yaw
+    (ahead, right), the right axis multiplied by stretch."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    q = p - centre
+    return np.column_stack([c * q[:, 0] + s * q[:, 1], (-s * q[:, 0] + c * q[:, 1]) * stretch])
+
+
 def sight_blocked(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
                   order: tuple[int, ...], camera_x_m: float = 0.41,
                   semi_axes_m: tuple[float, float] = HULL_SEMI_AXES_M) -> np.ndarray:
@@ -151,15 +160,10 @@ def sight_blocked(pos_m: np.ndarray, yaw_rad: np.ndarray, follows: np.ndarray,
         for j in range(n):
             if j == k:
                 continue
-            c, s_ = np.cos(yaw_rad[:, j]), np.sin(yaw_rad[:, j])
             # the segment in j's body frame, its across axis stretched by a / b: the ellipse
             # becomes the circle of radius a about the origin
-            p0, p1 = cam - pos_m[:, j], tgt - pos_m[:, j]
-            q0 = np.column_stack([c * p0[:, 0] + s_ * p0[:, 1],
-                                  (-s_ * p0[:, 0] + c * p0[:, 1]) * a / b])
-            q1 = np.column_stack([c * p1[:, 0] + s_ * p1[:, 1],
-                                  (-s_ * p1[:, 0] + c * p1[:, 1]) * a / b])
-            d = q1 - q0
+            q0 = _stretched_body(cam, pos_m[:, j], yaw_rad[:, j], a / b)
+            d = _stretched_body(tgt, pos_m[:, j], yaw_rad[:, j], a / b) - q0
             t = np.clip(-np.sum(q0 * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-12),
                         0.0, 1.0)
             miss = np.hypot(*(q0 + t[:, None] * d).T)
