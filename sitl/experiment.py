@@ -876,9 +876,9 @@ def table(results: list[TrialResult], max_rows: int = 30) -> str:
 SUMMARY_FIELDS = ("name", "seed", "switch", "condition", "completed", "why_not", "average_area_m2",
                   "reference_area_m2", "area_rmse_m2", "area_std_m2", "distance_error_rms_m",
                   "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
-                  "switches", "end_goal_distance_m", "acquired_s", "peak_bearing_deg",
-                  "p95_bearing_deg", "collisions", "contact_s", "min_centre_distance_m",
-                  *LAYOUT_KEYS, "wall_s")
+                  "switches", "end_goal_distance_m", "end_formation_m", "acquired_s",
+                  "peak_bearing_deg", "p95_bearing_deg", "collisions", "contact_s",
+                  "min_centre_distance_m", *LAYOUT_KEYS, "wall_s")
 
 
 def write_samples_csv(result: TrialResult, path: Path) -> None:

@@ -17,7 +17,8 @@ DROPOUT_TOLERANCE_S = 2.0     # a follower may lack a valid camera track this lo
 REACQUIRE_S = 15.0            # after a leader change, a blimp may take this long to find it
 REACQUIRE_START_S = 1.0       # a gap that starts this soon after a change is a re-acquisition
 ACQUIRE_S = 15.0              # the formation must first hold every track within this time
-GOAL_RADIUS_M = 3.0           # at the end every blimp is within this of the goal (horizontal)
+GOAL_RADIUS_M = 3.0           # at the end every blimp is within this of the goal (horizontal),
+                              # or, following a follower (a follow tree), of whom it follows
 ARRIVE_RADIUS_M = 0.6         # the leader "reaches" a waypoint within this (the pilot's radius)
 BEFORE_TURN_S = 6.0           # the pre-turn reference window: this long before waypoint j
 
@@ -282,11 +283,33 @@ class TrialMetrics:
     longest_reacquire_s: float   # longest re-acquisition after a leader change
     switches: int                # leader changes
     end_goal_distance_m: float   # farthest blimp from the goal at the end
+    end_formation_m: float       # the largest end_reach_m: criterion (5) holds when <= the bound
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["waypoint_s"] = list(self.waypoint_s)
         return d
+
+
+def end_reach_m(pos_m: np.ndarray, follows: np.ndarray, order: tuple[int, ...],
+                goal_ne: tuple[float, float]) -> np.ndarray:
+    """(N,) what criterion (5) bounds for each blimp at one sample (pos_m (N, 2), follows (N,)):
+    its horizontal distance from the goal; for a blimp that follows a follower (depth 2 or more
+    of a follow tree, tree_depth) the lesser of that and its distance from whom it follows,
+    which is bounded in turn. Without a tree (every follower on the leader) it is the distance
+    from the goal alone: the criterion of three and four blimps, unchanged. A chain of the tree
+    stands a link (about 1.9 m) behind its parent by design, so its end may not reach the goal's
+    3 m; what the criterion asks of it, as the paper's "no separation from the formation",
+    is that it is still with whom it follows."""
+    goal = np.asarray(goal_ne, dtype=float)
+    out = np.hypot(pos_m[:, 0] - goal[0], pos_m[:, 1] - goal[1])
+    depth = tree_depth(follows[None, :], order)[0]
+    col = {s: k for k, s in enumerate(order)}
+    for k in range(len(order)):
+        if depth[k] >= 2:
+            p = col[int(follows[k])]
+            out[k] = min(out[k], float(np.hypot(*(pos_m[k] - pos_m[p]))))
+    return out
 
 
 def evaluate(traj: Trajectory, waypoints_ne: list[tuple[float, float]], d_setpoint_m: float,
@@ -328,6 +351,8 @@ def evaluate(traj: Trajectory, waypoints_ne: list[tuple[float, float]], d_setpoi
     end_pos = traj.pos_m[-1]
     goal = np.asarray(waypoints_ne[-1], dtype=float)
     end_goal = float(np.max(np.hypot(end_pos[:, 0] - goal[0], end_pos[:, 1] - goal[1])))
+    reach = end_reach_m(end_pos, traj.follows[-1], traj.order, waypoints_ne[-1])
+    end_formation = float(np.max(reach))
     last_ok = bool(np.all(traj.valid[-1] | (traj.follows[-1] == 0)))
     why = ""
     if not math.isfinite(acq) or acq - t[0] > acquire_s:
@@ -342,13 +367,20 @@ def evaluate(traj: Trajectory, waypoints_ne: list[tuple[float, float]], d_setpoi
                f"(bound {reacquire_s:.0f} s)")
     elif not math.isfinite(wps[-1]):
         why = "the leader did not reach the goal"
-    elif end_goal > goal_radius_m:
-        why = f"a blimp ended {end_goal:.1f} m from the goal (bound {goal_radius_m:.1f} m)"
+    elif end_formation > goal_radius_m:
+        k = int(np.argmax(reach))
+        to_goal = float(np.hypot(*(end_pos[k] - goal)))
+        if reach[k] < to_goal:     # a blimp of a follow tree, nearer whom it follows
+            why = (f"blimp {traj.order[k]} ended {to_goal:.1f} m from the goal and "
+                   f"{reach[k]:.1f} m from blimp {int(traj.follows[-1][k])}, whom it follows "
+                   f"(bound {goal_radius_m:.1f} m)")
+        else:
+            why = f"a blimp ended {end_formation:.1f} m from the goal (bound {goal_radius_m:.1f} m)"
     elif not last_ok:
         why = "a follower had no valid track of its leader at the end"
     return TrialMetrics(why == "", why, acq, tuple(wps), avg, ref, a_rmse, a_std, d_rms, d_mean,
                         blind_s, longest, longest_re, len(leader_changes(t, traj.leader)),
-                        end_goal)
+                        end_goal, end_formation)
 
 
 # ---- the swarm layout against truth (docs/experiment.md "Layout error") ----------------------

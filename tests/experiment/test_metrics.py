@@ -100,6 +100,43 @@ def test_a_blimp_far_from_the_goal_breaks_completion(traj):
     assert not m.completed and "from the goal" in m.why_not
 
 
+def test_without_a_tree_criterion_5_is_the_goal_distance(traj):
+    m = metrics.evaluate(traj, WAYPOINTS, 1.5, before_s=3.0)
+    assert m.end_formation_m == m.end_goal_distance_m == pytest.approx(math.sqrt(4.25))
+
+
+def test_end_reach_of_a_tree_is_the_distance_from_whom_it_follows():
+    # goal (9, 0); leader 1 at (9, 0); blimp 2 follows 1 at (7, 0): 2 m from the goal;
+    # blimp 3 follows 2 at (5, 0): 4 m from the goal, 2 m from blimp 2 -> 2;
+    # blimp 4 follows 3 at (5, 4): 5.66 m from the goal, 4 m from blimp 3 -> 4
+    pos = np.array([[9, 0], [7, 0], [5, 0], [5, 4]], dtype=float)
+    follows = np.array([0, 1, 2, 3])
+    reach = metrics.end_reach_m(pos, follows, (1, 2, 3, 4), (9.0, 0.0))
+    assert reach == pytest.approx([0.0, 2.0, 2.0, 4.0])
+    # a follower of the leader is held to the goal, however near the leader it is
+    reach = metrics.end_reach_m(np.array([[9, 0], [5, 0]], float), np.array([0, 1]), (1, 2),
+                                (9.0, 0.0))
+    assert reach == pytest.approx([0.0, 4.0])
+
+
+def test_a_chain_end_far_from_whom_it_follows_breaks_completion(traj):
+    # the last sample: blimp 3 follows blimp 2 (a tree). Followers at (7, +-0.5): 1 m apart,
+    # sqrt(4.25) = 2.06 m from the goal. With a 2.0 m bound blimp 2 fails on the goal and
+    # blimp 3 passes by its parent; move blimp 3 to 2.5 m from blimp 2: both reasons named
+    follows = traj.follows.copy()
+    follows[-1] = [0, 1, 2]
+    tree = replace(traj, follows=follows)
+    m = metrics.evaluate(tree, WAYPOINTS, 1.5, goal_radius_m=2.1, before_s=3.0)
+    assert m.completed and m.end_formation_m == pytest.approx(math.sqrt(4.25))
+    pos = tree.pos_m.copy()
+    pos[-1, 2] = pos[-1, 1] + [-2.5, 0.0]
+    far = metrics.evaluate(replace(tree, pos_m=pos), WAYPOINTS, 1.5, goal_radius_m=2.1,
+                           before_s=3.0)
+    assert far.end_formation_m == pytest.approx(2.5) and not far.completed
+    assert far.why_not.startswith("blimp 3 ended")
+    assert "from blimp 2, whom it follows" in far.why_not
+
+
 def _switched(traj: metrics.Trajectory) -> metrics.Trajectory:
     """From t=5 blimp 3 leads; blimps 1 and 2 follow it; blimp 2 has no track of it at
     t=5..8 (a re-acquisition of 4 s, ending at t=9); its earlier gap is removed."""

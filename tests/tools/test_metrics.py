@@ -80,7 +80,7 @@ def test_the_tlog_holds_the_switch_timeline(trial, dialect):
 TLOG_AGREE = ["completed", "why_not", "switches", "acquired_s", "waypoint_s", "average_area_m2",
               "reference_area_m2", "area_rmse_m2", "area_std_m2", "distance_error_rms_m",
               "distance_error_mean_m", "blind_s", "longest_gap_s", "longest_reacquire_s",
-              "end_goal_distance_m",
+              "end_goal_distance_m", "end_formation_m",
               # contacts, from the truth's collision rows and poses (docs/experiment.md)
               "collisions", "min_centre_distance_m"]
 
@@ -162,6 +162,7 @@ CSV_AGREE = [
     ("distance_error", "distance_error_rms_m", 1e-4),  # distances to 0.1 mm
     ("blind_time", "blind_s", 1e-3),                   # samples on 10 ms steps, written to 1 ms
     ("end_goal_distance", "end_goal_distance_m", 1e-4),
+    ("end_formation", "end_formation_m", 1e-4),
 ]
 
 
