@@ -471,11 +471,29 @@ class Pipeline:
             own_pitch_rad=tel.pitch_rad if tel else 0.0,
             own_yaw_rate_rad_s=tel.yaw_rate_rad_s if tel else None,
             target_height_m=target_tel.height_m if target_tel else None,
-            slot_bearing_rad=cmd.bearing_rad, slot_range_m=cmd.range_m, predicted=line)
+            slot_bearing_rad=cmd.bearing_rad, slot_range_m=cmd.range_m, predicted=line,
+            target_force_n=self._target_force(sysid, target))
         st.slot, sp = formation.step(st.slot, self.cfg.gains, self.cfg.formation, sysid, inputs,
                                      t_s)
         st.slot_mode = cmd.mode if following and track is not None and track.valid else ""
         return sp
+
+    def _target_force(self, sysid: int, target: int) -> float:
+        """The forward force sysid's own adds ([formation] thrust_feed_forward): that fraction
+        of the force the target was last sent, along sysid's nose (the cosine of their
+        relative heading in this step's layout, where it has both observable, never below 0;
+        else the whole force). 0 where the target was sent none."""
+        k = self.cfg.formation.thrust_feed_forward
+        st = self.status.get(target)
+        if k == 0.0 or st is None or st.setpoint is None:
+            return 0.0
+        force = st.setpoint.force_x_n
+        est = self._layout_now
+        own = est.blimps.get(sysid) if est is not None else None
+        other = est.blimps.get(target) if est is not None else None
+        if own is not None and other is not None and own.observable and other.observable:
+            force *= max(0.0, math.cos(other.heading_rad - own.heading_rad))
+        return k * force
 
     def _handover(self, leader: int, command: OperatorCommand,
                   tel: Telemetry | None, t_s: float) -> OperatorCommand:

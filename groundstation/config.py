@@ -78,6 +78,7 @@ FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
                     "height_offset_m": (-math.inf, math.inf),
                     "slot_bearing_rad": (-math.inf, math.inf),
                     "handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0),
+                    "thrust_feed_forward": (0.0, 1.0),
                     "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
                     "search_directed_gain_per_rad": (0.0, math.inf)}
 # [formation] integers: (lowest, highest)
@@ -101,8 +102,10 @@ class Formation:
     rank_spacing_m: float = 0.9         # each rank of a shape this much farther back
     # Slot keeping from the swarm layout (formation.py slot_command): the follower steers
     # toward its slot, this many rad per m of error across its nose, at most slot_turn_max_rad
-    slot_gain_rad_per_m: float = 0.3
-    slot_turn_max_rad: float = 0.12
+    # (0.45 and 0.2 with the thrust feed-forward below; before it 0.3 and 0.12: stronger slot
+    # keeping alone cost distance error and, with switching, completion)
+    slot_gain_rad_per_m: float = 0.45
+    slot_turn_max_rad: float = 0.2
     slot_bearing_max_rad: float = 0.30  # never asks for the leader nearer the frame edge
     # Separation (formation.py slot_command): two hulls closer than this (hull to hull) push
     # the follower back by up to separation_range_m and turn it by up to separation_turn_rad
@@ -162,6 +165,11 @@ class Formation:
     # (docs/experiment.md "Braking the old leader")
     handover_brake_per_m_s: float = 0.0
     handover_brake_max: float = 0.45
+    # A follower's forward force adds this fraction of the forward force whom it follows was
+    # sent (its setpoint), along the follower's nose (the layout's relative heading): the
+    # same airframe at the same force flies the same speed, so the follower's speed loop
+    # only corrects what differs; 0 turns it off
+    thrust_feed_forward: float = 1.0
     # a pending switch without mutual visibility is given up after this long [s]
     switch_timeout_s: float = 10.0
     # at a switch, a blimp that holds a valid track of whom it follows keeps following it (the

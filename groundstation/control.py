@@ -90,6 +90,10 @@ class FollowerInputs:
     own_height_m: float | None      # from BLIMP_STATE (laser altimeter KF)
     own_pitch_rad: float = 0.0
     leader_height_m: float | None = None  # the leader's own BLIMP_STATE, when fresh
+    # the forward force [N] fed forward from whom it follows: the force that blimp was sent,
+    # along this follower's nose (Formation.thrust_feed_forward); the same airframe at the
+    # same force flies the same speed, so the speed loop only corrects
+    leader_force_n: float = 0.0
 
 
 def height_target(inp: FollowerInputs, formation: Formation) -> float:
@@ -129,7 +133,8 @@ def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysi
     speed, pitch = pid_step(state.speed, gains.speed, v_cmd, closing_m_s, dt_s)
     # eq (8): bearing to yaw torque (psi_setpoint = 0, or the follower's formation slot)
     yaw, torque = pid_step(state.yaw, gains.yaw, psi_set, track.bearing_rad, dt_s)
-    force = forward_feed_forward(gains, pitch, v_cmd, inp.own_pitch_rad)
+    force = _clamp(forward_feed_forward(gains, pitch, v_cmd, inp.own_pitch_rad)
+                   + inp.leader_force_n, -gains.force_x_max_n, gains.force_x_max_n)
     new = FollowerState(dist, speed, yaw, v_cmd)
     return new, Setpoint(sysid, SetpointMode.FOLLOWER, force_x_n=force, torque_z_nm=torque,
                          pitch_rad=pitch, height_m=height_target(inp, formation)).finite()

@@ -59,6 +59,7 @@ class SlotInputs:
     # where the swarm layout places the target in this blimp's camera (sight_line), if it does
     predicted: tuple[float, float] | None = None    # (range [m], bearing [rad, > 0 right])
     own_yaw_rate_rad_s: float | None = None   # its gyro's, fresh telemetry (a directed turn)
+    target_force_n: float = 0.0      # the target's forward force along its nose, fed forward
 
 
 HULL_LENGTH_M = DEFAULT_ENVELOPE_LENGTH_M   # the envelope's length and diameter (the
@@ -445,7 +446,8 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
         follower = state.follower
         if state.following != target:
             follower, dt = FollowerState(), 0.0          # fresh loops for a new target
-        inputs = FollowerInputs(track, inp.own_height_m, inp.own_pitch_rad, inp.target_height_m)
+        inputs = FollowerInputs(track, inp.own_height_m, inp.own_pitch_rad, inp.target_height_m,
+                                inp.target_force_n)
         follower, sp = follower_step(follower, gains, formation, sysid, inputs, dt,
                                      inp.slot_bearing_rad, inp.slot_range_m)
         return replace(state, follower=follower, following=target, search_height_m=None,

@@ -112,6 +112,13 @@ ERROR_CASES = [
     ("negative_brake",
      ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nhandover_brake_per_m_s = -1"), 6,
      "formation.handover_brake_per_m_s", "[0.0, inf]"),
+    # more of the leader's force than it was sent, a negative share
+    ("thrust_feed_forward_over_one",
+     ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nthrust_feed_forward = 1.5"), 6,
+     "formation.thrust_feed_forward", "[0.0, 1.0]"),
+    ("negative_thrust_feed_forward",
+     ("d_setpoint_m = 1.8", "d_setpoint_m = 1.8\nthrust_feed_forward = -0.5"), 6,
+     "formation.thrust_feed_forward", "[0.0, 1.0]"),
 ]
 
 

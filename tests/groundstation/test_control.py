@@ -175,6 +175,23 @@ def test_feed_forward_inverts_eq4():
     assert forward_feed_forward(g, 0.0, 0.4) == pytest.approx(0.1 * 0.4)
 
 
+def test_the_leaders_force_is_added_and_the_sum_kept_within_the_limit():
+    # the same step with whom it follows flying at 0.03 N: exactly 0.03 N more forward force
+    # (the loops' state and pitch are the same); a force that would pass the limit is clamped
+    gains = Gains()
+    tr = track(distance=1.6, bearing=0.0, range_rate=0.0)
+    st0, sp0 = follower_step(FollowerState(), gains, Formation(), 2,
+                             FollowerInputs(tr, 1.2, 0.0, 1.2), 0.05)
+    st1, sp1 = follower_step(FollowerState(), gains, Formation(), 2,
+                             FollowerInputs(tr, 1.2, 0.0, 1.2, leader_force_n=0.03), 0.05)
+    assert sp1.force_x_n == pytest.approx(sp0.force_x_n + 0.03)
+    assert (sp1.pitch_rad, sp1.torque_z_nm, st1) == (sp0.pitch_rad, sp0.torque_z_nm, st0)
+    _, big = follower_step(FollowerState(), gains, Formation(), 2,
+                           FollowerInputs(tr, 1.2, 0.0, 1.2,
+                                          leader_force_n=2 * gains.force_x_max_n), 0.05)
+    assert big.force_x_n == gains.force_x_max_n
+
+
 HEIGHT_CASES = [
     # (what, inputs, expected height target)
     ("leader_telemetry_first", FollowerInputs(track(y=0.2), 1.0, 0.0, 1.4), 1.4),

@@ -368,6 +368,33 @@ def test_a_controller_exception_is_never_a_silent_hold(strict):
     assert sps[1].mode is SetpointMode.OPERATOR and math.isfinite(sps[1].force_x_n)
 
 
+@pytest.mark.parametrize("share", [1.0, 0.5])
+def test_a_follower_adds_the_force_its_leader_was_sent(share):
+    # the same frames and sticks with the feed-forward off and on: the follower's force differs
+    # by exactly share x the force the leader was sent in that step (the layout has no
+    # relative heading of them: the whole force), and nothing else of its setpoint differs
+    base = sitl_config(2)
+    out = OperatorOutput(OperatorCommand(forward=0.2))     # the sum below the force limit
+    runs = []
+    for k_ff in (0.0, share):
+        pipe = Pipeline(replace(base, formation=replace(base.formation,
+                                                        thrust_feed_forward=k_ff)))
+        sps = []
+        for k in range(30):
+            t = k / 20
+            pipe.on_frame(2, t, leader_frame(base, 1.8, 0.1, seed=k))
+            sps.append(pipe.step(t, out))
+        runs.append(sps)
+    followed = 0
+    for off, on in zip(*runs, strict=True):
+        assert off[1] == on[1] and off[1].force_x_n > 0.0
+        if on[2].mode is SetpointMode.FOLLOWER:
+            followed += 1
+            assert on[2].force_x_n == pytest.approx(off[2].force_x_n + share * on[1].force_x_n)
+            assert replace(on[2], force_x_n=0.0) == replace(off[2], force_x_n=0.0)
+    assert followed > 10
+
+
 # -- the handover and the directed search (docs/groundstation.md "The handover") -------------
 
 def test_sight_line_is_range_and_bearing_from_the_camera():

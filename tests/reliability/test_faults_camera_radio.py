@@ -345,8 +345,9 @@ def test_lossy_slow_radio_trips_no_failsafe_and_the_ground_station_shows_it(base
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "300 ms in the follower loops (camera -> ground station -> radio -> firmware) costs them "
-    "their phase margin: seed 1, 40 s: distance error RMS 0.43 / 0.60 m (0.09 / 0.08 m "
-    "without), blimp 2's track lost 0.95 s after settling (blimp 3's none), no contact; 30 % "
+    "their phase margin: seed 1, 40 s: distance error RMS 0.47 / 0.62 m (0.43 / 0.60 before "
+    "the thrust feed-forward), blimp 3's track lost 0.95 s after settling (blimp 2's 0.05 s), "
+    "no contact; 30 % "
     "loss alone holds (test_radio_loss_alone_keeps_the_formation)"))
 def test_lossy_slow_radio_keeps_the_formation(baseline, lossy):
     """The formation as the no-fault flight keeps it: every follower keeps a valid track after
