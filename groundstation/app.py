@@ -923,6 +923,7 @@ class GroundStation:
         self.t0 = clock()
         self.t0_unix = time.time()         # the session's start on the wall clock
         self._tick_now = 0.0               # the time of the tick under way (or the last one)
+        self._tick_stamp_us: int | None = None   # ... and its tlog stamp, where ticks take it
         self.log = log if log is not None else (SessionLog(log_dir) if log_dir is not None
                                                 else None)
         # Unix seconds for log stamps; None: the session's start on the wall clock plus the
@@ -1000,6 +1001,15 @@ class GroundStation:
     def tick(self, now: float | None = None) -> None:
         """One step of the whole schedule at session time `now` (default: now())."""
         now = self.now() if now is None else now
+        self._tick_stamp_us = None
+        if self.log is not None and self.log_clock is None:
+            # the tlog stamps this tick's records in whole microseconds of the wall clock: the
+            # tick runs at exactly that stamp's session time, so that a replay, which knows
+            # only the stamps, gives the layout and the loops the times this tick gave them
+            # (a time a microsecond off flipped a threshold now and then: the replay's layout
+            # 1.8e-4 m off)
+            self._tick_stamp_us = int((self.t0_unix + now) * 1e6)
+            now = self._tick_stamp_us * 1e-6 - self.t0_unix
         self._tick_now = now
         for sysid, link in self.links.items():
             if sysid not in self._opening and link.needs_reopen(now):
@@ -1266,8 +1276,11 @@ class GroundStation:
 
     def _log_packet(self, data: bytes) -> None:
         if self.log is not None:
-            self.log.packet(data, self.log_clock() if self.log_clock is not None
-                            else self.t0_unix + self._tick_now)
+            if self._tick_stamp_us is not None:
+                self.log.packet(data, stamp_us=self._tick_stamp_us)
+            else:
+                self.log.packet(data, self.log_clock() if self.log_clock is not None
+                                else self.t0_unix + self._tick_now)
 
     # -- frames ----------------------------------------------------------------------------------
 

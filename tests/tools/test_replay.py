@@ -135,11 +135,10 @@ def test_replay_gives_the_live_detections_and_estimates(session, tmp_path):
     assert report.frames > 100 and report.missing_video == 0
     assert report.identical == report.replayed == report.frames, report.first_mismatch
     assert report.steps >= 0.9 * 20 * FLY_S
-    # the tracks: the same records to the bit (float32); the layout: within its telemetry's
-    # stamps (whole microseconds in the tlog)
-    assert report.max_abs["d"] == 0.0 and report.max_abs["psi"] == 0.0
-    for kind in ("lx", "ly", "lh"):
-        assert report.max_abs[kind] < 1e-4, report.max_abs
+    # the tracks and the layout: the same records to the bit (float32; a live tick runs at its
+    # tlog stamp's time, which is all the replay knows of it)
+    for kind in ("d", "psi", "lx", "ly", "lh"):
+        assert report.max_abs[kind] == 0.0, report.max_abs
     assert report.flag_mismatches == {} and report.missing_records == 0
     # replay.tlog is the live tlog with the replayed estimate records: the same records, in
     # the same order, readable by the log tools
