@@ -97,6 +97,8 @@ REASSIGN_GAIN_M = 0.3     # ... and changed only for a gain this large (summed d
 TREE_REPLAN_S = 2.0       # the follow tree re-planned this often (Pipeline._plan_tree) ...
 TREE_VIEW_RAD = 0.4        # ... to a blimp it sees, or that the layout places this near its axis
 TREE_HOLD_S = 5.0         # ... a blimp re-targeted no sooner again unless it lost its target
+TREE_SETTLE_S = 8.0       # ... and, this long after a lead change, one that holds a track of
+                          # whom it follows only to a blimp it holds a track of too
 JOIN_MIN_RANGE_FRACTION = 0.8   # a follower of a follower joins the leader no nearer (can_join)
 
 
@@ -168,6 +170,7 @@ class Pipeline:
         self._shape: dict[int, tuple[formation.Slot, ...]] = {}
         # the follow tree (formation.follow_tree), for more followers than the leader takes
         self._tree_leader = self.swarm.leader
+        self._tree_lead_s = -math.inf      # when the lead last passed on (_plan_tree)
         self._tree_next_s = 0.0
         self._tree_changed: dict[int, float] = {}
         # the slot each non-leader flew at its last control step (the experiment scores it)
@@ -315,11 +318,17 @@ class Pipeline:
         """formation.follow_tree every TREE_REPLAN_S from the layout, while no switch is pending
         (and from TREE_REPLAN_S after the lead changed): each blimp whose planned target differs
         is re-targeted, unless it was less than TREE_HOLD_S ago and it still holds a valid
-        track of whom it follows."""
+        track of whom it follows, or, less than TREE_SETTLE_S after the lead changed, it holds a
+        valid track of whom it follows and could not follow the planned one by its camera
+        (can_follow): right after a hand-over the layout's placements of the others are the
+        least sure, and trading a seen target for a placed one lost blimps (docs/experiment.md
+        "The tree after a hand-over")."""
         leader = self.swarm.leader
         if not self.tree_active:
             return
         if self.swarm.pending or leader != self._tree_leader:
+            if leader != self._tree_leader:
+                self._tree_lead_s = t_s
             self._tree_leader, self._tree_next_s = leader, t_s + TREE_REPLAN_S
             return
         est = self._layout_now
@@ -338,6 +347,9 @@ class Pipeline:
             if (t_s - self._tree_changed.get(s, -math.inf) < TREE_HOLD_S
                     and self.has_track(s, current[s], t_s)):
                 continue
+            if (t_s - self._tree_lead_s < TREE_SETTLE_S and self.has_track(s, current[s], t_s)
+                    and not self.can_follow(s, target, t_s)):
+                continue        # just after a hand-over: a seen target for one only placed
             self.swarm.retarget(s, target, t_s)
             self._tree_changed[s] = t_s
 

@@ -528,6 +528,53 @@ def test_follow_tree_fills_the_leader_then_chains_behind_whom_each_sees():
             assert hops <= 3
 
 
+def _column_layout(leader: int, order):
+    # every follower observable, one behind the other on the leader's axis, 1.6 m apart
+    import numpy as np
+
+    from groundstation.layout import BlimpEstimate, LayoutEstimate
+    blimps, k = {}, 0
+    for s in order:
+        x = 0.0 if s == leader else -1.6 * (k := k + 1)
+        blimps[s] = BlimpEstimate(s, x, 0.0, 0.0, 1.2, np.eye(3) * 1e-4, 0.01, True, True,
+                                  0.01, 0.01)
+    return LayoutEstimate(0.0, leader, blimps)
+
+
+@pytest.mark.parametrize("lead_passed", [False, True])
+def test_after_a_lead_change_the_tree_keeps_seen_targets_for_unseen_ones(lead_passed):
+    # six blimps, all following the leader; the tree plans chains (the leader takes 3). Each
+    # holds a track of whom it follows; the layout places the planned parents in view but no
+    # blimp has a track of another follower yet. Without a lead change they are re-targeted
+    # at the first plan; within TREE_SETTLE_S of a lead change only where they see the new
+    # parent, so here at the first plan after it has passed
+    from groundstation import app as gs_app
+
+    pipe = Pipeline(sitl_config(6))
+    leader = pipe.swarm.leader
+    order = pipe.cfg.order
+    pipe.has_track = lambda o, g, t: True
+    pipe.can_follow = lambda o, g, t: g == leader
+    pipe.can_see = lambda o, g, t: True
+    pipe._layout_now = _column_layout(leader, order)
+    t = 0.0
+    if lead_passed:
+        pipe._tree_leader = next(s for s in order if s != leader)  # it led until now
+        pipe._plan_tree(t)                                          # the change is noted
+    followers = [s for s in order if s != leader]
+    retargeted = []
+    pipe.swarm.retarget = lambda s, g, ts: retargeted.append((ts, s, g))
+    while t < 20.0:
+        t = round(t + 0.05, 2)
+        pipe._plan_tree(t)
+    first = min(ts for ts, _, _ in retargeted)
+    if lead_passed:
+        assert first == pytest.approx(8.0)      # TREE_SETTLE_S after it, not TREE_REPLAN_S (2 s)
+    else:
+        assert first <= gs_app.TREE_REPLAN_S
+    assert {s for _, s, g in retargeted if g != leader} <= set(followers)
+
+
 @pytest.mark.parametrize("mode,blimps,returns", [
     ("auto", 3, False), ("auto", 4, False), ("auto", 5, True), ("on", 3, True),
     ("off", 6, False)])
