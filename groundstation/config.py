@@ -117,9 +117,10 @@ class Formation:
     # The follow tree (formation.follow_tree): the leader takes at most tree_leader_children
     # followers, every other blimp at most tree_children, no chain deeper than tree_depth_max;
     # the others follow a follower ahead of them that they see. Planned only while more blimps
-    # follow than the leader takes (three and four blimps: all follow the leader; with 2 four
-    # blimps completed 16/20 against 18/20, docs/experiment.md "Six blimps")
-    tree_leader_children: int = 3
+    # follow than the leader takes: the paper's three blimps all follow the leader; from four
+    # on, the triangle's third slot, which sees the leader through the pair's 0.34 m gap, is
+    # not used (docs/experiment.md "Four blimps: the leader takes two")
+    tree_leader_children: int = 2
     tree_children: int = 2
     tree_depth_max: int = 3
     # The start-up look-round (formation.look_round_step): the leader turns once round in place

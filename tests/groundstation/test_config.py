@@ -168,12 +168,12 @@ def test_a_zero_that_turns_a_feature_off_is_accepted(key):
 def test_the_follow_tree_and_the_look_round_return_are_read():
     f = parse_swarm(GOOD, "swarm.toml").formation
     assert (f.tree_leader_children, f.tree_children, f.tree_depth_max,
-            f.look_round_return) == (3, 2, 3, "auto")
-    text = GOOD.replace("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\ntree_leader_children = 2\n'
+            f.look_round_return) == (2, 2, 3, "auto")
+    text = GOOD.replace("d_setpoint_m = 1.8", 'd_setpoint_m = 1.8\ntree_leader_children = 3\n'
                         'tree_children = 1\ntree_depth_max = 2\nlook_round_return = "on"')
     f = parse_swarm(text, "swarm.toml").formation
     assert (f.tree_leader_children, f.tree_children, f.tree_depth_max,
-            f.look_round_return) == (2, 1, 2, "on")
+            f.look_round_return) == (3, 1, 2, "on")
 
 
 @pytest.mark.parametrize("line,words", [

@@ -576,7 +576,7 @@ def test_after_a_lead_change_the_tree_keeps_seen_targets_for_unseen_ones(lead_pa
 
 
 @pytest.mark.parametrize("mode,blimps,returns", [
-    ("auto", 3, False), ("auto", 4, False), ("auto", 5, True), ("on", 3, True),
+    ("auto", 3, False), ("auto", 4, True), ("auto", 5, True), ("on", 3, True),
     ("off", 6, False)])
 def test_look_round_returns_where_the_follow_tree_plans(mode, blimps, returns):
     base = sitl_config(blimps)
