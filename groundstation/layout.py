@@ -18,7 +18,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from groundstation.config import Calibration
 from groundstation.estimate import bearing_only, relative_position
-from groundstation.vision import Detection
+from groundstation.vision import BORDER_MARGIN_PX, Detection
 
 NB = 6                     # per blimp: north, east [m], v_north, v_east [m/s], b [rad], b' [rad/s]
 UNKNOWN_SIGMA_RAD = 10.0   # a gyro offset nobody has observed (a flag more than a sigma)
@@ -136,6 +136,34 @@ class _Sighting:
     bearing_rad: float
     distance_sigma_m: float
     bearing_sigma_rad: float
+    # a clipped outline (distance None): 0, bearing_rad is its centre's (bearing_only); +1 / -1,
+    # it is the bearing of the outline's right / left edge, the one the frame's left / right
+    # border did not cut; half_widths_m: the outline's half width side-on and end-on [m]
+    edge: int = 0
+    half_widths_m: tuple[float, float] = (0.0, 0.0)
+
+
+EDGE_WIDTH_SIGMA_M = 0.05   # a clipped outline's half width from the layout's view angle, +-
+
+
+def clipped_sighting(t_s: float, observer: int, det: Detection, cal: Calibration,
+                     sigma_rad: float) -> _Sighting:
+    """A detection cut by the frame's border gives a bearing only. The centroid of the part
+    inside the frame lies inward of the target's centre, by up to half its width as seen, and
+    that bias grows as the target leaves the view (docs/groundstation.md "The swarm layout").
+    A whole-envelope silhouette cut by the left or right border only keeps one true edge, the
+    inner one: its bearing is the measurement (edge +1: the right edge, -1: the left), the
+    centre lying half the outline's width beyond it. Anything else: the centre's bearing."""
+    bx, _, bw, _ = det.bbox_px
+    left = bx <= BORDER_MARGIN_PX
+    right = bx + bw >= cal.image_size_px[0] - BORDER_MARGIN_PX
+    if det.method == "silhouette" and det.body_length_m > 0.0 and left != right:
+        i_edge = bx + bw if left else bx
+        psi = math.atan((i_edge - cal.principal_point_px[0]) / cal.focal_px)
+        return _Sighting(t_s, observer, det.sysid, None, psi, math.inf, sigma_rad,
+                         1 if left else -1, (det.body_length_m / 2.0, det.reference_m / 2.0))
+    return _Sighting(t_s, observer, det.sysid, None, bearing_only(det, cal), math.inf,
+                     sigma_rad)
 
 
 class SwarmLayout:
@@ -219,8 +247,7 @@ class SwarmLayout:
             s = self.p.pixel_sigma_px
             sb = max(2.0 * s / cal.focal_px, self.p.bearing_sigma_floor_rad)
             if det.clipped:
-                sighting = _Sighting(t_s, observer, det.sysid, None, bearing_only(det, cal),
-                                     math.inf, sb)
+                sighting = clipped_sighting(t_s, observer, det, cal, sb)
             else:
                 rel = relative_position(det, cal)
                 sd = math.hypot(rel.distance_m * s / det.length_px,
@@ -496,9 +523,28 @@ class SwarmLayout:
     def _update_bearing(self, m: _Sighting, yaw_o: float) -> None:
         x = self.ekf.x
         H = self._H_range_bearing(x, m.observer, m.target, yaw_o)[1:]
-        hx = self._h_range_bearing(x, m.observer, m.target, yaw_o)[1:]
+        full = self._h_range_bearing(x, m.observer, m.target, yaw_o)
+        hx = full[1:].copy()
+        var = m.bearing_sigma_rad**2
+        if m.edge:
+            # the edge lies atan(w / d) off the centre: w the outline's half width at the view
+            # angle phi the layout gives (sqrt((L sin phi)^2 + (D cos phi)^2) / 2), else
+            # halfway between side-on and end-on with that spread; d the predicted range
+            rng = max(float(full[0, 0]), self.ahead[m.target])
+            big, small = m.half_widths_m
+            yaw_t = self._yaw(m.target, m.t_s)
+            if yaw_t is not None and self._heading_known(m.target):
+                _, _, ob = self._blocks(m.observer)
+                _, _, tb = self._blocks(m.target)
+                phi = yaw_o + x[ob, 0] + float(full[1, 0]) - (yaw_t + x[tb, 0])
+                half, spread = math.hypot(big * math.sin(phi), small * math.cos(phi)), \
+                    EDGE_WIDTH_SIGMA_M
+            else:
+                half, spread = (big + small) / 2.0, (big - small) / 2.0
+            hx[0, 0] = wrap(hx[0, 0] + m.edge * math.atan(half / rng))
+            var += (spread / rng) ** 2
         z = np.array([[m.bearing_rad]])
-        R = np.array([[m.bearing_sigma_rad**2]])
+        R = np.array([[var]])
         if self._gated(z, R, H, hx, self.p.gate_chi2_1dof, (m.observer, m.target), (0,)):
             self._ekf_update(z, R, H, hx, (0,))
 

@@ -241,7 +241,9 @@ def test_gyro_drift_is_followed_by_repeated_mutual_sightings():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "a clipped bearing is applied with the outline's 0.025 rad sigma: a slowly growing inward "
+    "a clipped band's bearing (a tinted silhouette is measured by its uncut edge: "
+    "test_a_silhouette_cut_by_the_border_is_measured_by_its_uncut_edge) is applied with the "
+    "outline's 0.025 rad sigma: a slowly growing inward "
     "bias passes every gate and drags the blimp 0.55 m (SITL: 1.9 m, flagged observable). "
     "Giving it the target's half length as sigma fixes this and the layout flight (0.458 -> "
     "0.103 m) but flew the formation worse (seeds 21-60 without switching: 32/40 completed, "
@@ -271,6 +273,59 @@ def test_a_clipped_bearing_keeps_a_known_layout_but_cannot_pin_it():
                                          clipped=True)])
     after = lay.estimate(t)[2]
     assert math.hypot(after.x_m - want[0], after.y_m - want[1]) < 0.2
+
+
+def _cut_silhouette(obs: tuple[float, float, float], tgt: tuple[float, float, float],
+                    sysid: int, method: str) -> Detection:
+    """What obs's camera sees of tgt, a tinted envelope (0.8 m x 0.4 m) facing it end-on near
+    the right edge of the frame: the right border cuts the outline, whose left edge is exact
+    (its bearing atan(0.2 / d) left of the centre's, d the camera-to-centre range); the box
+    runs from that edge to the border, and its centre is the visible part's, inward of the
+    target's centre."""
+    n, e, h = obs
+    cn, ce = n + AHEAD * math.cos(h), e + AHEAD * math.sin(h)
+    dn, de = tgt[0] - cn, tgt[1] - ce
+    d = math.hypot(dn, de)
+    psi = wrap(math.atan2(de, dn) - h)
+    x_left = CAL.principal_point_px[0] + CAL.focal_px * math.tan(psi - math.atan(0.2 / d))
+    lf = CAL.focal_px * 0.4 / d
+    box = (int(round(x_left)), 100, 320 - int(round(x_left)), int(lf))
+    return Detection(sysid, (box[0] + box[2] / 2.0, 120.0), lf, 0.4, lf * box[2], True, method,
+                     box, 0.8 if method == "silhouette" else 0.0)
+
+
+@pytest.mark.parametrize("method, within_m, beyond_m", [
+    ("silhouette", 0.0, 0.02),     # the uncut edge: the layout stays where it was
+    ("band", 0.05, math.inf)])     # the cut box's centre (no edge model): dragged by its bias
+def test_a_silhouette_cut_by_the_border_is_measured_by_its_uncut_edge(method, within_m,
+                                                                       beyond_m):
+    """2 and the leader see each other for 2 s (2 is known); then, for 3 s, only 2 sees the
+    leader, 0.9 m away near the right edge of its view, the outline cut by the border. The
+    centre of the part inside the frame is 0.05 rad inward of the leader's centre (2.3 sigma of
+    a bearing), and the layout would turn 2 round the leader by it; a tinted silhouette's left
+    edge is exact, and measured as that edge (layout.clipped_sighting) it holds 2 within 2 cm.
+    The band's box (centroid bearing, as before) is the control: it moves 2 by over 5 cm."""
+    h2 = 0.0
+    psi = 0.5                                   # the leader's bearing in 2's camera
+    cam = (AHEAD, 0.0)
+    lead = (cam[0] + 0.9 * math.cos(psi), cam[1] + 0.9 * math.sin(psi))
+    poses = {1: (*lead, math.atan2(cam[1] - lead[1], cam[0] - lead[0])), 2: (0.0, 0.0, h2)}
+    lay = layout((1, 2))
+    offsets = {1: 0.4, 2: -1.1}
+    feed(lay, poses, offsets, [(1, 2), (2, 1)], 0.0, 2.0)
+    want = in_leader_frame(poses, 2)
+    before = lay.estimate(2.0)[2]
+    assert before.observable
+    assert math.hypot(before.x_m - want[0], before.y_m - want[1]) < 0.02
+    t = 2.0
+    while t < 5.0:
+        t += 1 / 30
+        for s in poses:
+            lay.on_telemetry(s, t, wrap(poses[s][2] - offsets[s]), 0.0, 1.2)
+        lay.on_detections(2, t, [_cut_silhouette(poses[2], poses[1], 1, method)])
+    after = lay.estimate(t)[2]
+    moved = math.hypot(after.x_m - before.x_m, after.y_m - before.y_m)
+    assert within_m <= moved < beyond_m, moved
 
 
 @pytest.mark.parametrize("ref", [1, 3])
