@@ -537,8 +537,8 @@ class SwarmLayout:
                 _, _, ob = self._blocks(m.observer)
                 _, _, tb = self._blocks(m.target)
                 phi = yaw_o + x[ob, 0] + float(full[1, 0]) - (yaw_t + x[tb, 0])
-                half, spread = math.hypot(big * math.sin(phi), small * math.cos(phi)), \
-                    EDGE_WIDTH_SIGMA_M
+                half = math.hypot(big * math.sin(phi), small * math.cos(phi))
+                spread = EDGE_WIDTH_SIGMA_M
             else:
                 half, spread = (big + small) / 2.0, (big - small) / 2.0
             hx[0, 0] = wrap(hx[0, 0] + m.edge * math.atan(half / rng))

@@ -543,7 +543,7 @@ def _column_layout(leader: int, order):
 
 @pytest.mark.parametrize("lead_passed", [False, True])
 def test_after_a_lead_change_the_tree_keeps_seen_targets_for_unseen_ones(lead_passed):
-    # six blimps, all following the leader; the tree plans chains (the leader takes 3). Each
+    # six blimps, all following the leader; the tree plans chains (tree_leader_children). Each
     # holds a track of whom it follows; the layout places the planned parents in view but no
     # blimp has a track of another follower yet. Without a lead change they are re-targeted
     # at the first plan; within TREE_SETTLE_S of a lead change only where they see the new
