@@ -172,6 +172,7 @@ class Pipeline:
         self._tree_leader = self.swarm.leader
         self._tree_lead_s = -math.inf      # when the lead last passed on (_plan_tree)
         self._tree_next_s = 0.0
+        self._tree_planned = False         # a plan has placed every follower (_assign_slots)
         self._tree_changed: dict[int, float] = {}
         # the slot each non-leader flew at its last control step (the experiment scores it)
         self.flown_slot: dict[int, formation.Slot] = {}
@@ -339,6 +340,7 @@ class Pipeline:
         places = {s: (est.blimps[s].x_m, est.blimps[s].y_m) for s in followers
                   if s in est.blimps and est.blimps[s].observable}
         current = {s: self.swarm.follows(s) for s in followers}
+        self._tree_planned = self._tree_planned or len(places) == len(followers)
         plan = formation.follow_tree(self.cfg.formation, leader, followers, places,
                                      lambda o, g: self.can_see(o, g, t_s), current)
         for s, target in plan.items():
@@ -544,14 +546,19 @@ class Pipeline:
         Places are the layout's, in the leader's frame: for the leader's followers only."""
         self._assigned_at[target] = t_s
         mates = tuple(s for s in self.cfg.order if s != target and self.swarm.follows(s) == target)
-        slots = self._shape[target] = formation.shape_slots(self.cfg.formation, len(mates))
         ahead = self.ahead[mates[0]] if mates else 0.0
+        waiting = target == self.swarm.leader and self.tree_active and self._tree_planned
+        if waiting:
+            slots = formation.tree_leader_slots(self.cfg.formation, len(mates), ahead)
+        else:
+            slots = formation.shape_slots(self.cfg.formation, len(mates))
+        self._shape[target] = slots
         est = self._layout_now
         places = {}
         if est is not None and target == self.swarm.leader:
             places = {s: (est.blimps[s].x_m, est.blimps[s].y_m) for s in mates
                       if s in est.blimps and est.blimps[s].observable}
-        key = (self.swarm.leader, mates)
+        key = (self.swarm.leader, mates, waiting)
         if self._slot_key.get(target) != key:
             self._slot_key[target] = key
             self.slots[target] = formation.assign_slots(slots, mates, ahead, places)

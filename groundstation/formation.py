@@ -112,6 +112,28 @@ def shape_slots(f: Formation, n: int) -> tuple[Slot, ...]:
     return tuple(out[:n])
 
 
+def tree_leader_slots(f: Formation, n: int, camera_ahead_m: float) -> tuple[Slot, ...]:
+    """The leader's slots where the follow tree plans and more than tree_leader_children
+    follow it (a follower the tree found no parent for): the shape's first
+    tree_leader_children slots, then one straight behind each of them at d_setpoint (the
+    slot of that blimp's own follower, as a slot of the leader: there the waiting blimp sees
+    the one it will follow at d_setpoint, and the tree takes it), then the shape's own for
+    any more. More slots than followers: assign_slots picks the nearest."""
+    q = f.tree_leader_children
+    if n <= q or q < 1:
+        return shape_slots(f, n)
+    base = shape_slots(f, q)
+    out = list(base)
+    for s in base:
+        px, py = s.position(camera_ahead_m)
+        cx = px - f.d_setpoint_m * math.cos(f.psi_setpoint_rad)   # the waiting one's camera
+        cy = py - f.d_setpoint_m * math.sin(f.psi_setpoint_rad)
+        out.append(Slot(math.hypot(cx, cy), math.atan2(-cy, -cx)))
+    if n > len(out):
+        out += shape_slots(f, n)[len(out):]
+    return tuple(out)
+
+
 def occluded(slots: Sequence[Slot], camera_ahead_m: float,
              hull_radius_m: float = HULL_DIAMETER_M / 2) -> list[tuple[int, int]]:
     """(k, j) for every slot k whose line of sight to the leader passes within a hull radius
@@ -163,10 +185,12 @@ def follow_tree(f: Formation, leader: int, followers: Sequence[int],
     leader takes. The followers the layout places (centres in the leader's frame) are taken
     nearest the leader first; each may follow a blimp with room (the leader:
     tree_leader_children; a follower: tree_children, and no deeper than tree_depth_max) that
-    is nearer the leader than itself, a hull length or more ahead of it in the leader's frame,
-    and that it sees (`sees(follower, blimp)`: in its camera, or placed there). It keeps whom
-    it follows now where that is allowed (no flapping), else takes the leader, else the
-    nearest such blimp. A follower that fits nowhere, or that the layout does not place,
+    is nearer the leader than itself, a hull length or more ahead of it in the leader's frame
+    (not asked of whom it follows now: through the leader's turn the leader's frame turns
+    first, and a chain that stood straight behind its parent stands beside it there), and
+    that it sees (`sees(follower, blimp)`: in its camera, or placed there). It keeps whom it
+    follows now where that is allowed (no flapping), else takes the leader, else the nearest
+    such blimp. A follower that fits nowhere, or that the layout does not place,
     follows the leader (as without a tree)."""
     current = current or {}
     dist = {s: math.hypot(*places[s]) for s in followers if s in places}
@@ -179,7 +203,8 @@ def follow_tree(f: Formation, leader: int, followers: Sequence[int],
         if p == leader:
             return children[p] < f.tree_leader_children and sees(s, p)
         return (p in depth and depth[p] < f.tree_depth_max and children[p] < f.tree_children
-                and dist[p] < dist[s] and places[p][0] > places[s][0] + HULL_LENGTH_M
+                and dist[p] < dist[s]
+                and (p == current.get(s) or places[p][0] > places[s][0] + HULL_LENGTH_M)
                 and sees(s, p))
 
     for s in order:

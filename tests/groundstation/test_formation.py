@@ -528,6 +528,52 @@ def test_follow_tree_fills_the_leader_then_chains_behind_whom_each_sees():
             assert hops <= 3
 
 
+def test_follow_tree_keeps_a_parent_it_sees_through_the_leaders_turn():
+    # the leader has turned 90 deg left: in its frame its pair and 4, behind 2, all stand to
+    # its right, 4 no longer a hull length behind 2 along the leader's new heading. 4 keeps 2
+    # (it still sees it); a blimp that did not follow 2 is not given it from there
+    f = replace(Formation(), tree_leader_children=2, tree_children=1)
+    places = {2: (-0.8, 2.0), 3: (-0.2, 2.1), 4: (-0.7, 4.0)}
+    everyone = lambda o, g: True                                          # noqa: E731
+    assert formation.follow_tree(f, 1, (2, 3, 4), places, everyone, {4: 2})[4] == 2
+    assert formation.follow_tree(f, 1, (2, 3, 4), places, everyone)[4] == 1
+    # ... and only while it sees it
+    assert formation.follow_tree(f, 1, (2, 3, 4), places, lambda o, g: (o, g) != (4, 2),
+                                 {4: 2})[4] == 1
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_tree_leader_slots_wait_behind_the_leaders_own(n):
+    # where the follow tree plans, a follower the tree found no parent for waits straight
+    # behind one of the leader's tree_leader_children slots at d_setpoint, where it sees that
+    # blimp at d_setpoint and the tree can take it; never in the triangle's third slot, which
+    # looks at the leader through the pair's gap
+    f, a = Formation(), 0.4
+    q = f.tree_leader_children
+    slots = formation.tree_leader_slots(f, n, a)
+    assert slots[:q] == formation.shape_slots(f, q)
+    assert len(slots) == max(n, 2 * q)
+    for own, wait in zip(slots[:q], slots[q:2 * q], strict=True):
+        (px, py), (wx, wy) = own.position(a), wait.position(a)
+        assert (px - wx, wy) == (pytest.approx(a + f.d_setpoint_m), pytest.approx(py))
+        assert abs(wait.bearing_rad) < abs(own.bearing_rad)    # the leader within its view
+    assert formation.shape_slots(f, 3)[2] not in slots
+    assert formation.tree_leader_slots(f, q, a) == formation.shape_slots(f, q)
+    # the pipeline offers them where the tree plans (four blimps on), once a plan has placed
+    # every follower (before it, through the look-round, the shape's own), never with three
+    for blimps in (3, 4):
+        pipe = Pipeline(sitl_config(blimps))
+        lead = pipe.swarm.leader
+        first = next(s for s in pipe.cfg.order if s != lead)
+        pipe.slot_for(first, lead, 0.0)
+        assert pipe._shape[lead] == formation.shape_slots(f, blimps - 1)
+        pipe._tree_planned = True
+        pipe.slot_for(first, lead, 0.05)
+        assert pipe._shape[lead] == (
+            formation.tree_leader_slots(f, blimps - 1, pipe.ahead[first]) if blimps > 3
+            else formation.shape_slots(f, blimps - 1))
+
+
 def _column_layout(leader: int, order):
     # every follower observable, one behind the other on the leader's axis, 1.6 m apart
     import numpy as np
