@@ -193,6 +193,9 @@ class Formation:
     search_directed_s: float = 5.0
     search_recent_s: float = 3.0
     search_edge_rad: float = 0.3
+    # a follower whose leader is seen beyond this bearing turns toward it at the yaw loop's
+    # whole torque (control.follower_step), before the leader leaves the frame; 0: off
+    edge_guard_rad: float = 0.45
     # the directed search's turn: yaw torque (of the yaw loop's limit) per rad of the placed
     # bearing, less search_directed_damping_s per rad/s of the gyro rate; 0: the scan's torque
     search_directed_gain_per_rad: float = 2.5

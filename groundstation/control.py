@@ -133,6 +133,9 @@ def follower_step(state: FollowerState, gains: Gains, formation: Formation, sysi
     speed, pitch = pid_step(state.speed, gains.speed, v_cmd, closing_m_s, dt_s)
     # eq (8): bearing to yaw torque (psi_setpoint = 0, or the follower's formation slot)
     yaw, torque = pid_step(state.yaw, gains.yaw, psi_set, track.bearing_rad, dt_s)
+    edge = formation.edge_guard_rad
+    if edge > 0.0 and abs(track.bearing_rad) > edge:
+        torque = gains.yaw.out_max if track.bearing_rad > 0.0 else gains.yaw.out_min
     force = _clamp(forward_feed_forward(gains, pitch, v_cmd, inp.own_pitch_rad)
                    + inp.leader_force_n, -gains.force_x_max_n, gains.force_x_max_n)
     new = FollowerState(dist, speed, yaw, v_cmd)

@@ -192,6 +192,26 @@ def test_the_leaders_force_is_added_and_the_sum_kept_within_the_limit():
     assert big.force_x_n == gains.force_x_max_n
 
 
+@pytest.mark.parametrize("bearing", [0.5, -0.5, 0.4, -0.4])
+def test_a_leader_near_the_frames_edge_gets_the_yaw_loops_whole_torque(bearing):
+    # beyond edge_guard_rad (0.45 rad of the 0.61 half field of view) the follower turns
+    # toward its leader at the yaw loop's limit, which eq (8)'s PID alone reaches only at a
+    # 0.6 rad error; within it, eq (8) as it is; edge_guard_rad 0 turns the guard off
+    gains, f = Gains(), Formation()
+    tr = track(distance=1.5, bearing=bearing, range_rate=0.0)
+    _, plain = follower_step(FollowerState(), gains, replace(f, edge_guard_rad=0.0), 2,
+                             FollowerInputs(tr, 1.2, 0.0, 1.2), 0.05)
+    _, guarded = follower_step(FollowerState(), gains, f, 2,
+                               FollowerInputs(tr, 1.2, 0.0, 1.2), 0.05)
+    assert 0.0 < abs(plain.torque_z_nm) < gains.yaw.out_max
+    assert math.copysign(1.0, plain.torque_z_nm) == math.copysign(1.0, bearing)
+    if abs(bearing) > f.edge_guard_rad:
+        assert guarded.torque_z_nm == (gains.yaw.out_max if bearing > 0 else gains.yaw.out_min)
+    else:
+        assert guarded == plain
+    assert (guarded.force_x_n, guarded.pitch_rad) == (plain.force_x_n, plain.pitch_rad)
+
+
 HEIGHT_CASES = [
     # (what, inputs, expected height target)
     ("leader_telemetry_first", FollowerInputs(track(y=0.2), 1.0, 0.0, 1.4), 1.4),

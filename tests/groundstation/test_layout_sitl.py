@@ -117,7 +117,7 @@ def test_layout_becomes_observable_when_leader_and_followers_see_each_other(flig
                    "look-rounds the followers' offsets drift with their gyros and the second "
                    "look-round does not correct them (test_layout_is_corrected_by_a_later_"
                    "look_round). The experiment's default course, which turns the followers "
-                   "with the leader, measures 0.082 m and 2.0 deg: docs/experiment.md")
+                   "with the leader, measures 0.081 m and 2.1 deg: docs/experiment.md")
 def test_layout_meets_the_issue_position_bar(flight):
     pos, head, _, _ = _stats(flight[0])
     assert pos <= 0.10 and head <= 5.0
