@@ -80,6 +80,7 @@ FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
                     "handover_brake_per_m_s": (0.0, math.inf), "handover_brake_max": (0.0, 1.0),
                     "thrust_feed_forward": (0.0, 1.0),
                     "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
+                    "edge_guard_rad": (0.0, math.pi),
                     "search_directed_gain_per_rad": (0.0, math.inf)}
 # [formation] integers: (lowest, highest)
 FORMATION_INTEGERS = {"tree_leader_children": (1, 32), "tree_children": (1, 32),

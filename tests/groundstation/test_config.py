@@ -155,7 +155,8 @@ def test_the_handover_is_read_and_the_default_is_automatic():
 
 
 @pytest.mark.parametrize("key", ["handover_brake_per_m_s", "look_round_stick",
-                                 "regroup_turn_max_rad", "search_directed_gain_per_rad"])
+                                 "regroup_turn_max_rad", "search_directed_gain_per_rad",
+                                 "edge_guard_rad"])
 def test_a_zero_that_turns_a_feature_off_is_accepted(key):
     # docs/groundstation.md's swarm file: "0 = none", "0 = never" (they were refused as <= 0)
     text = GOOD.replace("d_setpoint_m = 1.8", f"d_setpoint_m = 1.8\n{key} = 0")
