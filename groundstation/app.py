@@ -31,8 +31,10 @@ from groundstation.config import SwarmConfig
 from groundstation.control import (
     FollowerState,
     Setpoint,
+    SetpointMode,
     hold_setpoint,
 )
+from groundstation.delay import OwnMotion, airframe_model
 from groundstation.estimate import Tracker, TrackEstimate, TrackParams
 from groundstation.events import AlertCleared, AlertRaised, EventStream
 from groundstation.layout import LayoutEstimate, SwarmLayout
@@ -92,6 +94,7 @@ def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
                      int(msg.time_boot_ms))
 
 
+PREDICT_FRAME_AGE_MAX_S = 0.25  # a track its camera has not updated this long is not predicted
 REASSIGN_EVERY_S = 1.0    # slot assignment reconsidered this often (Pipeline.slot_for) ...
 REASSIGN_GAIN_M = 0.3     # ... and changed only for a gain this large (summed distance)
 TREE_REPLAN_S = 2.0       # the follow tree re-planned this often (Pipeline._plan_tree) ...
@@ -176,6 +179,11 @@ class Pipeline:
         self._tree_changed: dict[int, float] = {}
         # the slot each non-leader flew at its last control step (the experiment scores it)
         self.flown_slot: dict[int, formation.Slot] = {}
+        # the radio's dead time (delay.py): each blimp's gyro rate and the setpoints sent to it
+        # (on_setpoint), and its link's latency each way (the GroundStation sets both)
+        self.own_motion = {b.sysid: OwnMotion(airframe_model(cfg.gains)) for b in cfg.blimps}
+        self.latency_s: dict[int, float] = {}
+        self._compensated: set[int] = set()   # whose latency switched the prediction on
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -199,6 +207,11 @@ class Pipeline:
         tel = st.telemetry
         yaw_rate = tel.yaw_rate_rad_s if tel is not None and t_s - tel.t_s < TELEMETRY_STALE_S \
             else 0.0
+        if yaw_rate != 0.0 and self.compensates(observer):
+            # the rate at the frame's time, not as it was one downlink latency before arrival
+            latency = self.latency_s.get(observer, 0.0)
+            got = self.own_motion[observer].motion(t_s, t_s, latency, latency, "frames")
+            yaw_rate = got.rate_rad_s if got is not None else yaw_rate
         self.trackers[observer].update(t_s, dets, yaw_rate)
         self._layout_call(self.layout.on_detections, observer, t_s, dets)
         if frame_bgr is not None:
@@ -238,6 +251,7 @@ class Pipeline:
             return False
         st = self.status[sysid]
         prev, st.telemetry = st.telemetry, tel
+        self.own_motion[sysid].on_yaw_rate(tel.t_s, tel.yaw_rate_rad_s)
         self._layout_call(self.layout.on_telemetry, sysid, tel.t_s, tel.yaw_rad,
                           tel.yaw_rate_rad_s, tel.height_m)
         if (prev is None or prev.time_boot_ms < 0 or tel.time_boot_ms < 0
@@ -476,7 +490,7 @@ class Pipeline:
             est.blimps.get(target) if est is not None and target != est.leader else None,
             hold=sysid == self.swarm.pending)
         following = self.swarm.role(sysid) is Role.FOLLOWER
-        track = self.estimate(sysid, target, t_s)
+        track = self._predicted(sysid, target, t_s)
         line = formation.sight_line(est.blimps.get(sysid), est.blimps.get(target),
                                     self.ahead[sysid]) if est is not None else None
         inputs = formation.SlotInputs(
@@ -491,6 +505,58 @@ class Pipeline:
                                      t_s)
         st.slot_mode = cmd.mode if following and track is not None and track.valid else ""
         return sp
+
+    def on_setpoint_sent(self, sysid: int, t_s: float, mode: int, torque_nm: float,
+                         force_n: float) -> None:
+        """A setpoint went out to sysid (as its BLIMP_SETPOINT carries it: float32; HOLD
+        applies neither): the own-motion model runs it from one uplink latency on."""
+        if sysid in self.own_motion:
+            held = mode == SetpointMode.HOLD
+            self.own_motion[sysid].on_setpoint(t_s, 0.0 if held else torque_nm,
+                                               0.0 if held else force_n)
+
+    def set_latency(self, sysid: int, latency_s: float) -> bool:
+        """The link latency the own-motion model takes each way (float32, as the tlog's
+        "lat_" record keeps it). True when it changed. The prediction is made for sysid from
+        when it reaches [gains] latency_compensation_min_s until it falls below 0.8 of it."""
+        value = float(np.float32(latency_s))
+        if self.latency_s.get(sysid, 0.0) == value:
+            return False
+        self.latency_s[sysid] = value
+        g = self.cfg.gains
+        if value >= g.latency_compensation_min_s:
+            self._compensated.add(sysid)
+        elif value < 0.8 * g.latency_compensation_min_s:
+            self._compensated.discard(sysid)
+        return True
+
+    def compensates(self, sysid: int) -> bool:
+        """Whether sysid's loops and tracks use the own-motion prediction now."""
+        return self.cfg.gains.latency_compensation and (
+            sysid in self._compensated or self.cfg.gains.latency_compensation_min_s == 0.0)
+
+    def _predicted(self, sysid: int, target: int, t_s: float) -> TrackEstimate | None:
+        """sysid's track of target as the loops use it: predicted from the track's time to
+        when this step's setpoint lands (one uplink latency on), through delay.OwnMotion
+        ([gains] latency_compensation, where the latency calls for it: compensates; docs/
+        groundstation.md "A lossy, slow radio")."""
+        track = self.estimate(sysid, target, t_s)
+        if track is None or not track.valid or not self.compensates(sysid):
+            return track
+        state_s = self.trackers[sysid].tracks[target].t_s
+        latency = self.latency_s.get(sysid, 0.0)
+        if state_s is None or t_s - state_s > PREDICT_FRAME_AGE_MAX_S:
+            return track
+        land_s = t_s + latency
+        own = self.own_motion[sysid].motion(state_s, land_s, latency, latency, "loops")
+        if own is None:
+            return track
+        h = land_s - state_s
+        return replace(track,
+                       distance_m=track.distance_m + track.range_rate_m_s * h - own.advance_m,
+                       range_rate_m_s=track.range_rate_m_s - own.speed_change_m_s,
+                       bearing_rad=track.bearing_rad + track.bearing_rate_rad_s * h
+                       - own.turned_rad)
 
     def _target_force(self, sysid: int, target: int) -> float:
         """The forward force sysid's own adds ([formation] thrust_feed_forward): that fraction
@@ -832,6 +898,8 @@ class EstimateRecorder:
     - while a switch is pending (the switch timeline: requested at the first, switched at the
       step "leader" changes): NAMED_VALUE_INT "pending" (the asked-for leader) and "handover"
       (1: the automatic handover placed the new leader and turns the old one, 0: not).
+    And, not per step: NAMED_VALUE_FLOAT "lat_<k>" [s] whenever the link latency the
+    own-motion model takes for blimp k changes (Pipeline.set_latency; a replay needs it).
     A name over 10 characters is not written: v_/d_/psi_ for sysids above 99 (psi_100_1);
     the layout's and the mode's names fit every sysid (lx_255)."""
 
@@ -852,6 +920,11 @@ class EstimateRecorder:
             names = self._names[sysid] = (names if max(map(len, names)) <= RECORD_NAME_LEN
                                           else None)
         return names
+
+    def latency_record(self, sysid: int, latency_s: float, time_ms: int) -> bytes:
+        """The packed "lat_<k>" record of blimp k's link latency."""
+        return self.pack(self.dialect.MAVLink_named_value_float_message(
+            time_ms & 0xFFFFFFFF, f"lat_{sysid}".encode(), latency_s))
 
     def layout_records(self, layout: LayoutEstimate | None, time_ms: int) -> list:
         """The lx/ly/lh/lo records (unpacked messages) of one layout estimate."""
@@ -1036,6 +1109,11 @@ class GroundStation:
             for msg in link.poll(now):
                 self.on_message(sysid, msg, now)
             self.note_link(sysid, link)
+            latency = getattr(getattr(link, "stats", None), "latency_s", None)
+            if (self.pipeline.set_latency(sysid, latency if latency is not None else 0.0)
+                    and self.estimates is not None):
+                self._log_packet(self.estimates.latency_record(
+                    sysid, self.pipeline.latency_s[sysid], _ms(now)))
         for sysid, cam in self.cameras.items():
             if self._detecting is not None and not self._detected(sysid, now):
                 continue                        # its last frame is still being detected
@@ -1275,9 +1353,12 @@ class GroundStation:
             return
         d = link.dialect
         self._setpoint_seq[sysid] = (self._setpoint_seq[sysid] + 1) & 0xFFFF
-        link.send(d.MAVLink_blimp_setpoint_message(
+        msg = d.MAVLink_blimp_setpoint_message(
             int(now * 1000) & 0xFFFFFFFF, sysid, 1, int(sp.mode), sp.force_x_n, sp.force_z_n,
-            sp.torque_z_nm, sp.pitch_rad, sp.height_m, self._setpoint_seq[sysid]))
+            sp.torque_z_nm, sp.pitch_rad, sp.height_m, self._setpoint_seq[sysid])
+        link.send(msg)
+        self.pipeline.on_setpoint_sent(sysid, now, int(sp.mode), float(np.float32(sp.torque_z_nm)),
+                                       float(np.float32(sp.force_x_n)))
 
     def send_arm(self, sysid: int, arm: bool, force: bool = False) -> None:
         """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM to one blimp (an arm only once it passed

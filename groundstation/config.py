@@ -63,6 +63,22 @@ class Gains:
     force_x_max_n: float = 0.12
     search_torque_nm: float = 0.006     # yaw torque while SEARCHING (rotates in place)
     search_backoff_n: float = 0.03      # backward force of a search's back-off (no turning)
+    # The radio's dead time (delay.py): the loops steer on the track predicted to when their
+    # setpoint lands, through this model of the airframe (identified on the simulated one:
+    # yaw inertia with added inertia, hull and fin damping; surge mass with added mass, drag)
+    latency_compensation: bool = True
+    # ... where the link's measured latency reaches this (off again below 0.8 of it): at the
+    # recorded campaigns' 10 ms (wifi) and 50 ms (telemetry57600) it left the numbers as they
+    # were, within their confidence intervals (docs/groundstation.md "A lossy, slow radio")
+    latency_compensation_min_s: float = 0.1
+    yaw_inertia_kg_m2: float = 0.0040
+    yaw_damping_nm_s: float = 0.0010
+    yaw_fin_damping_nm_s2: float = 0.022    # per m/s of forward speed
+    yaw_drag_nm_s2: float = 0.0031          # per (rad/s)^2
+    surge_mass_kg: float = 0.097
+    surge_drag_n_per_m_s: float = 0.010
+    surge_drag_n_s2_per_m2: float = 0.0377
+    rotor_time_constant_s: float = 0.08     # thrust follows its command with this lag
 
 
 # The formation shapes (formation.py shape_slots): the paper's law and four slot shapes
@@ -82,6 +98,11 @@ FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
                     "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
                     "edge_guard_rad": (0.0, math.pi),
                     "search_directed_gain_per_rad": (0.0, math.inf)}
+# [gains] numbers that may be 0 (the predictor always on; its damping and drag terms, the
+# rotors' lag left out)
+GAINS_NON_NEGATIVE = {"latency_compensation_min_s", "yaw_damping_nm_s", "yaw_fin_damping_nm_s2",
+                      "yaw_drag_nm_s2", "surge_drag_n_per_m_s", "surge_drag_n_s2_per_m2",
+                      "rotor_time_constant_s"}
 # [formation] integers: (lowest, highest)
 FORMATION_INTEGERS = {"tree_leader_children": (1, 32), "tree_children": (1, 32),
                       "tree_depth_max": (1, 32)}
@@ -453,9 +474,14 @@ class _Reader:
         for name in ("distance", "speed", "yaw"):
             if name in data:
                 values[name] = self.pid(data[name], path + (name,), getattr(base, name))
+        if "latency_compensation" in data:
+            values["latency_compensation"] = self.boolean(data, path, "latency_compensation")
         for f in fields(Gains):
             if f.name in data and f.name not in values:
-                values[f.name] = self.number(data, path, f.name, positive=True)
+                if f.name in GAINS_NON_NEGATIVE:     # a 0 that leaves a term out
+                    values[f.name] = self.number(data, path, f.name, lo=0.0)
+                else:
+                    values[f.name] = self.number(data, path, f.name, positive=True)
         return Gains(**{**base.__dict__, **values})
 
     def formation(self, data: Any, path: tuple) -> Formation:

@@ -184,10 +184,12 @@ class StateBuilder:
                           None if latency is None else latency * 1000.0, 1),
                       "rx": stats.rx_messages, "lost": stats.rx_lost,
                       "age_s": _r(None if stats.last_rx_s is None else now - stats.last_rx_s, 2),
-                      "url": link.url}
+                      "url": link.url,
+                      # its loops steer on the track predicted past the latency (delay.py)
+                      "predicted": gs.pipeline.compensates(sysid)}
         else:
             link_d = {"connected": False, "alive": False, "quality": None, "latency_ms": None,
-                      "rx": 0, "lost": 0, "age_s": None, "url": ""}
+                      "rx": 0, "lost": 0, "age_s": None, "url": "", "predicted": False}
         dets = []
         for d in st.last_detections:
             est = tracks.get((sysid, d.sysid))

@@ -203,3 +203,19 @@ def test_sitl_defaults_match_blimp_sitl_run():
     assert cfg.blimps[0].calibration.hfov_rad == pytest.approx(math.radians(70.0))
     # every blimp has its own hue range
     assert len({b.identity.hue_range for b in cfg.blimps}) == 3
+
+
+def test_the_latency_predictor_is_read_from_gains():
+    # [gains] latency_compensation and the airframe model of groundstation/delay.py
+    assert sitl_config(3).gains.latency_compensation
+    text = GOOD.replace("[gains.yaw]", "[gains]\nlatency_compensation = false\n"
+                        "yaw_inertia_kg_m2 = 0.006\nyaw_fin_damping_nm_s2 = 0\n\n[gains.yaw]")
+    g = parse_swarm(text, "swarm.toml").gains
+    assert (g.latency_compensation, g.yaw_inertia_kg_m2, g.yaw_fin_damping_nm_s2) == \
+        (False, 0.006, 0.0)
+    for line, words in (("latency_compensation = 1", "expected true or false"),
+                        ("yaw_inertia_kg_m2 = 0", "must be > 0"),
+                        ("yaw_drag_nm_s2 = -0.001", "must be within")):
+        with pytest.raises(ConfigError, match=words):
+            parse_swarm(GOOD.replace("[gains.yaw]", f"[gains]\n{line}\n\n[gains.yaw]"),
+                        "swarm.toml")

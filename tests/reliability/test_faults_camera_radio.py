@@ -8,6 +8,7 @@ no-fault flight of the same seed. Times are simulated.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -54,15 +55,16 @@ class Flight:
     collisions: list = field(default_factory=list)
 
 
-def fly(radio=None, camera_faults=(), seconds: float = FLIGHT_S, ui_at=()) -> Flight:
+def fly(radio=None, camera_faults=(), seconds: float = FLIGHT_S, ui_at=(), seed: int = SEED,
+        cfg=None) -> Flight:
     """The formation flight: `camera_faults` is [(t_s, sysid, mode)] applied at those times;
     the UI's state JSON is built at the times in `ui_at` and at the end."""
-    cfg = sitl_config(3, tinted=True)
+    cfg = cfg or sitl_config(3, tinted=True)
     pilot = ScriptedPilot(COURSE * 3, params=PilotParams(cruise=0.35))
     out = Flight()
     faults = sorted(camera_faults)
     looks = sorted(ui_at)
-    with World(3, seed=SEED, scenario="vee", livery="tinted", radio=radio) as world:
+    with World(3, seed=seed, scenario="vee", livery="tinted", radio=radio) as world:
         def watcher(sysid):
             def see(msg):
                 if msg.get_type() == "BLIMP_STATE" and msg.get_srcSystem() == sysid:
@@ -335,6 +337,8 @@ def test_lossy_slow_radio_trips_no_failsafe_and_the_ground_station_shows_it(base
         assert link["alive"] and link["lost"] > 0 and link["quality"] is not None
         assert LOSSY.latency_s * 1e3 <= link["latency_ms"] <= (LOSSY.latency_s
                                                               + LATENCY_MARGIN_S) * 1e3
+        assert link["predicted"]      # the loops steer past it (groundstation/delay.py)
+    assert not any(b["link"]["predicted"] for b in baseline.ui["end"]["blimps"])
 
     # the followers search when they lose the leader, and find it again
     assert not any(k is AlertKind.LOST_LEADER for _, k, _ in f.alerts), f.alerts
@@ -343,22 +347,98 @@ def test_lossy_slow_radio_trips_no_failsafe_and_the_ground_station_shows_it(base
                for k in (2, 3))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "300 ms in the follower loops (camera -> ground station -> radio -> firmware) costs them "
-    "their phase margin: seed 1, 40 s: distance error RMS 0.47 / 0.62 m (0.43 / 0.60 before "
-    "the thrust feed-forward), blimp 3's track lost 0.95 s after settling (blimp 2's 0.05 s), "
-    "no contact; 30 % "
-    "loss alone holds (test_radio_loss_alone_keeps_the_formation)"))
-def test_lossy_slow_radio_keeps_the_formation(baseline, lossy):
+def formation_holds(flight: Flight) -> None:
+    for k in (2, 3):
+        assert invalid_s(flight, k, SETTLE_S) == 0.0, (k, invalid_s(flight, k, SETTLE_S))
+        assert distance_rms(flight, k, SETTLE_S) < FORMATION_RMS_M, \
+            (k, distance_rms(flight, k, SETTLE_S))
+    assert flight.collisions == []
+
+
+def test_lossy_slow_radio_keeps_the_formation(lossy):
     """The formation as the no-fault flight keeps it: every follower keeps a valid track after
     SETTLE_S, its distance error RMS stays under the flight test's 0.25 m bar, no blimp touches
-    another. Measured: it does not (the reason above), so this is a strict xfail: it fails the
-    day the formation holds at 300 ms, and then the expectation is to be raised."""
+    another. It holds since the loops steer on the track predicted to when their setpoint
+    lands (groundstation/delay.py; docs/groundstation.md "A lossy, slow radio"). Measured
+    (seed 1): 0.11 / 0.12 m, no track lost, no contact (without the predictor 0.38 / 0.35 m,
+    tracks lost 1.6 / 0.45 s). Not on every seed: over seeds 1-12 (24 followers) 0.27 m mean,
+    0.20 median, 15 of 24 under the bar, 4 of the 12 flights meet all three bars (without it:
+    0.60 m mean, none); the strict xfail below flies one that does not."""
+    formation_holds(lossy)
+
+
+def test_without_the_latency_predictor_the_lossy_slow_radio_breaks_the_formation(lossy):
+    """The same flight with [gains] latency_compensation = false: the 300 ms in the loops
+    (camera -> ground station -> radio -> firmware) cost them their phase margin. Measured
+    (seed 1): 0.38 / 0.35 m, tracks lost 1.6 / 0.45 s. Bar: at least twice the error of the
+    flight with the predictor, and a track lost."""
+    cfg = sitl_config(3, tinted=True)
+    off = fly(radio=LOSSY, cfg=dataclasses.replace(
+        cfg, gains=dataclasses.replace(cfg.gains, latency_compensation=False)))
     for k in (2, 3):
-        assert invalid_s(lossy, k, SETTLE_S) == 0.0, (k, invalid_s(lossy, k, SETTLE_S))
-        assert distance_rms(lossy, k, SETTLE_S) < FORMATION_RMS_M, \
-            (k, distance_rms(lossy, k, SETTLE_S), distance_rms(baseline, k, SETTLE_S))
-    assert lossy.collisions == []
+        assert distance_rms(off, k, SETTLE_S) > 2.0 * distance_rms(lossy, k, SETTLE_S), k
+    assert max(invalid_s(off, k, SETTLE_S) for k in (2, 3)) > 0.0
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "not on every seed: seed 3 flies 0.46 / 0.16 m and touches once (no track lost); over "
+    "seeds 1-12, 0.27 m mean and 4 of 12 flights meet the bars: the distance loop still "
+    "swings at 300 ms (docs/groundstation.md 'A lossy, slow radio')"))
+def test_lossy_slow_radio_keeps_the_formation_on_another_seed():
+    """The bars of test_lossy_slow_radio_keeps_the_formation on seed 3: a strict xfail until
+    they hold in general."""
+    formation_holds(fly(radio=LOSSY, seed=3))
+
+
+SLOW = dataclasses.replace(RADIO_PRESETS["wifi"], name="wifi-slow", latency_s=0.300)
+
+
+def test_the_latency_predictor_foresees_the_followers_own_turn():
+    """groundstation/delay.py against the simulated airframe: at each control step of a 300 ms
+    flight (no loss), each follower's own yaw change from 0.1 s ago to when this step's
+    setpoint lands (one measured latency on), as OwnMotion predicts it from the setpoints sent
+    and the last gyro rate, against the World's truth. Measured (seed 1, 5-25 s): RMS error
+    0.009 / 0.013 rad against 0.091 / 0.087 rad of turn (what a loop that ignores its own
+    motion gets wrong); bar: under a third of it, and under 0.03 rad. (Before the tracker took
+    the model's rate at each frame's time instead of the telemetry's, 300 ms old, the loops
+    swung harder: 0.04-0.07 rad of error against 0.15-0.23 of turn.)"""
+    cfg = sitl_config(3, tinted=True)
+    pilot = ScriptedPilot(COURSE * 3, params=PilotParams(cruise=0.35))
+    truth: dict[int, list] = {2: [], 3: []}
+    asked = []
+    with World(3, seed=SEED, scenario="vee", livery="tinted", radio=SLOW) as world:
+        session = LockstepSession(world, cfg, pilot)
+        pipeline = session.pipeline
+        steps = 0
+        while session.now_s < 25.0:
+            session.tick()
+            now = session.now_s
+            for k in truth:
+                truth[k].append((now, world.pose(k)["yaw_rad"]))
+            if len(session.samples) > steps:
+                steps = len(session.samples)
+                if now >= SETTLE_S:
+                    for k in truth:
+                        lat = pipeline.latency_s[k]
+                        got = pipeline.own_motion[k].motion(now - 0.1, now + lat, lat, lat)
+                        asked.append((k, now - 0.1, now + lat, got.turned_rad))
+    assert all(LOSSY.latency_s <= pipeline.latency_s[k] <= LOSSY.latency_s + LATENCY_MARGIN_S
+               for k in truth)
+
+    def yaw_at(k, t):          # the World's yaw at the first tick at or after t
+        i = bisect.bisect_left(truth[k], (t - 1e-9,))
+        return truth[k][i][1]
+
+    for k in truth:
+        errs, turns = [], []
+        for kk, t0, t1, predicted in asked:
+            if kk != k or t1 > truth[k][-1][0]:
+                continue
+            turn = math.remainder(yaw_at(k, t1) - yaw_at(k, t0), math.tau)
+            errs.append(predicted - turn)
+            turns.append(turn)
+        assert len(errs) > 200
+        assert rms(errs) < rms(turns) / 3.0 and rms(errs) < 0.03, (k, rms(errs), rms(turns))
 
 
 def test_radio_loss_alone_keeps_the_formation(baseline):

@@ -202,6 +202,13 @@ def replay(session: str | Path, out: str | Path | None = None, swarm: str | None
         src = msg.get_srcSystem()
         if kind == "BLIMP_STATE" and src in pipeline.status:
             pipeline.on_telemetry(src, telemetry_from_state(msg, now_s))
+        elif kind == "BLIMP_SETPOINT" and src == cfg.gcs_sysid:
+            # what the live session sent: the own-motion model behind the tracks (delay.py)
+            pipeline.on_setpoint_sent(msg.target_system, now_s, msg.mode, msg.torque_z_nm,
+                                      msg.force_x_n)
+        elif (kind == "NAMED_VALUE_FLOAT" and src == cfg.gcs_sysid
+              and _name(msg).startswith("lat_")):
+            pipeline.set_latency(int(_name(msg)[4:]), float(msg.value))
         elif kind in ("NAMED_VALUE_INT", "NAMED_VALUE_FLOAT") and src == cfg.gcs_sysid:
             name = _name(msg)
             if name == "leader":        # a control step's first record: remake its records

@@ -239,7 +239,8 @@ function renderTile(b) {
     : '<span class="ok-text">none</span>') : "-");
   const l = b.link;
   const linkText = l.alive ? `<span class="ok-text">up</span> ${fix(l.quality == null ? null : l.quality * 100, 0, " %")}` +
-      ` latency ${fix(l.latency_ms, 1, " ms")}` : `<span class="bad-text">${l.connected ? "silent" : "down"}</span>`;
+      ` latency ${fix(l.latency_ms, 1, " ms")}${l.predicted ? " (predicted past)" : ""}` :
+      `<span class="bad-text">${l.connected ? "silent" : "down"}</span>`;
   setHtml(t, "link", t.link, linkText);
   const c = b.camera;
   setHtml(t, "camera", t.camera, c.live ? `${c.fps.toFixed(0)} fps, shown ${t.frames}` : '<span class="bad-text">no frames</span>');
