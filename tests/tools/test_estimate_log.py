@@ -35,7 +35,7 @@ def flight(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("gs")
     seen, leaders = {}, {}
-    lay = Layout({}, {}, [0])
+    lay = Layout({}, {}, [0], [])
 
     def note(now, setpoints):
         ms = int(round(now * 1e6)) // 1000
@@ -67,6 +67,15 @@ def flight(tmp_path_factory):
             return estimate(*args, **kwargs)
 
         gs.pipeline.layout.estimate = counted
+        set_latency = gs.pipeline.set_latency
+
+        def latency_noted(sysid, value):
+            changed = set_latency(sysid, value)
+            if changed:
+                lay.latencies.append((sysid, gs.pipeline.latency_s[sysid]))
+            return changed
+
+        gs.pipeline.set_latency = latency_noted
         session.run(FLY_S)
         gs.log.close()
     return folder / "session.tlog", seen, leaders, gs.stats.control_steps, lay
@@ -77,6 +86,7 @@ class Layout:
     places: dict      # {(time_ms, sysid): (x, y, heading, 0/1/2)} from the step's layout
     modes: dict       # {(time_ms, sysid): "slot" | "separating" | "fallback"}
     estimates: list   # [layout estimates made during the flight]
+    latencies: list   # [(sysid, latency)] each time the latency the pipeline takes changed
 
 
 def records(tlog, dialect) -> dict:
@@ -113,9 +123,19 @@ def test_records_are_what_the_pipeline_estimated(flight, dialect):
     # both followers held a valid track of the leader for most of the flight
     assert with_track > 0.8 * len(seen) and sum(v for v, _, _ in seen.values()) > 0.7 * len(seen)
     # and nothing else: a leader per step, a v_ per follower and step, d_ and psi_ per track,
-    # four layout records per blimp the layout holds and step, an fm_ per follower in formation
+    # four layout records per blimp the layout holds and step, an fm_ per follower in formation,
+    # and a lat_ per change of a link's latency
     assert len(rec) == len(leaders) + len(seen) + 2 * with_track + 4 * len(lay.places) + len(
-        lay.modes)
+        lay.modes) + len(lay.latencies)
+
+
+def test_a_latency_record_is_written_each_time_the_latency_taken_changes(flight, dialect):
+    # lat_<k> (docs/mavlink-tools.md): what blimp-log replay feeds the own-motion model
+    tlog, _, _, _, lay = flight
+    got = [(int(m.name[4:]), m.value) for m in (r.msg for r in TlogReader(tlog, dialect))
+           if m.get_type() == "NAMED_VALUE_FLOAT" and m.name.startswith("lat_")]
+    assert got == lay.latencies and {s for s, _ in got} == {1, 2, 3}
+    assert all(0.0 < v < 0.05 for _, v in got)        # the wifi radio's few ms, each way
 
 
 MODE_CODE = {"fallback": 0, "slot": 1, "separating": 2}     # docs/mavlink-tools.md fm_<k>
