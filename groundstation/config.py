@@ -180,6 +180,11 @@ class Formation:
     # moves; "operator": the paper's, the operator yaws it by hand (the Fig. 4 error says so)
     handover: str = "auto"
     handover_gain_per_rad: float = 2.5
+    # the handover's yaw torque at full stick [N.m], as the operator's stick (StickScale 0.012);
+    # up to the airframe's whole differential thrust, 0.018 (2 x 0.06 N x 0.15 m), the pivot
+    # is faster: 3.45 -> 2.65 s median, but LR lost 2 of 18 (docs/experiment.md "The
+    # handover's yaw authority")
+    handover_torque_nm: float = 0.012
     handover_damping_s: float = 0.8
     # ... and may brake it: a reverse forward stick of handover_brake_per_m_s per m/s of the
     # speed along its nose that the layout estimates (within handover_brake_max of full stick),

@@ -55,13 +55,18 @@ class Variant:
     room: str = "lab"               # sitl.params.ROOM_PRESETS: the course is centred in it
     # the automatic handover's brake (Formation.handover_brake_per_m_s; 0: off, the default)
     handover_brake_per_m_s: float = 0.0
+    # the automatic handover's yaw torque at full stick (Formation.handover_torque_nm; 0: the
+    # swarm's default, 0.012 N.m, the operator stick's)
+    handover_torque_nm: float = 0.0
 
     def label(self) -> str:
         return (f"turn {self.turn_deg:g} deg {self.turns}, {self.followers} followers, "
                 f"hfov {self.hfov_deg:g} deg, radio {self.radio}, livery {self.livery}"
                 + ("" if self.room == "lab" else f", room {self.room}")
                 + (f", handover brake {self.handover_brake_per_m_s:g}"
-                   if self.handover_brake_per_m_s else ""))
+                   if self.handover_brake_per_m_s else "")
+                + (f", handover torque {self.handover_torque_nm:g} N.m"
+                   if self.handover_torque_nm else ""))
 
     def room_params(self):
         """The room of this variant (a ValueError naming the known rooms for an unknown one)."""
@@ -237,6 +242,9 @@ def _config(v: Variant):
     if v.handover_brake_per_m_s:
         cfg = replace(cfg, formation=replace(cfg.formation,
                                              handover_brake_per_m_s=v.handover_brake_per_m_s))
+    if v.handover_torque_nm:
+        cfg = replace(cfg, formation=replace(cfg.formation,
+                                             handover_torque_nm=v.handover_torque_nm))
     w, h = 320, 240
     cal = Calibration(focal_from_fov(w, math.radians(v.hfov_deg)), (w / 2, h / 2), (w, h))
     return replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))
@@ -1042,6 +1050,11 @@ def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser
                     help="the automatic handover brakes the old leader's forward speed (the "
                          "layout's) by this reverse stick per m/s, at most 0.45 (0: off, the "
                          "default; docs/experiment.md)")
+    ap.add_argument("--handover-torque", type=float, default=d.handover_torque_nm,
+                    metavar="N_M",
+                    help="the automatic handover's yaw torque at full stick (0: the swarm "
+                         "file's, 0.012 N.m, the operator stick's; the airframe gives up to "
+                         "0.018; docs/experiment.md)")
     return ap
 
 
@@ -1051,7 +1064,8 @@ def variant_from(args) -> Variant:
                    legs_m=tuple(args.legs), cruise=args.cruise,
                    reaction_delay_s=args.reaction_delay, turn_slowdown_rad=args.turn_slowdown,
                    arrive_radius_m=args.arrive_radius, room=args.room,
-                   handover_brake_per_m_s=args.handover_brake)
+                   handover_brake_per_m_s=args.handover_brake,
+                   handover_torque_nm=args.handover_torque)
 
 
 def main(argv: Iterable[str] | None = None) -> int:
@@ -1071,6 +1085,10 @@ def main(argv: Iterable[str] | None = None) -> int:
         return 2
     if not (math.isfinite(v.handover_brake_per_m_s) and v.handover_brake_per_m_s >= 0.0):
         print("blimp-sitl experiment: --handover-brake must be >= 0 (0: off)", file=sys.stderr)
+        return 2
+    if not (math.isfinite(v.handover_torque_nm) and v.handover_torque_nm >= 0.0):
+        print("blimp-sitl experiment: --handover-torque must be >= 0 (0: the swarm file's)",
+              file=sys.stderr)
         return 2
     specs = specs_for(args.trials, args.seed, args.switch, v)
     try:

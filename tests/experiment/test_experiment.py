@@ -198,6 +198,8 @@ def test_command_line_refuses_bad_arguments(capsys):
     for bad in ("-1", "nan"):
         assert ex.main(["--handover-brake", bad]) == 2
         assert "--handover-brake must be >= 0" in capsys.readouterr().err
+        assert ex.main(["--handover-torque", bad]) == 2
+        assert "--handover-torque must be >= 0" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         ex.main(["--switch", "maybe"])
 
@@ -217,6 +219,16 @@ def test_the_handover_brake_reaches_the_ground_stations_config():
     v = ex.variant_from(ex.build_parser().parse_args(["--handover-brake", "2"]))
     assert ex._config(v).formation.handover_brake_per_m_s == 2.0
     assert "handover brake 2" in v.label()
+
+
+def test_the_handover_torque_reaches_the_ground_stations_config():
+    # --handover-torque T: the swarm's [formation] handover_torque_nm; 0 (the default) keeps
+    # the swarm file's, the operator stick's 0.012 N.m
+    assert ex._config(ex.Variant()).formation.handover_torque_nm == 0.012
+    assert "torque" not in ex.Variant().label()
+    v = ex.variant_from(ex.build_parser().parse_args(["--handover-torque", "0.018"]))
+    assert ex._config(v).formation.handover_torque_nm == 0.018
+    assert "handover torque 0.018 N.m" in v.label()
 
 
 def test_the_tree_summary_averages_the_trials_that_flew_a_tree():

@@ -174,6 +174,27 @@ def test_the_handover_brake_shortens_the_pivot():
 
 @pytest.mark.slow
 @pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
+def test_the_handovers_whole_yaw_authority_shortens_the_pivot():
+    """The handover turning the old leader with the airframe's whole differential thrust
+    ([formation] handover_torque_nm 0.018 N.m, not the default; docs/experiment.md "The
+    handover's yaw authority"): each switch of seed 1 happens within issue 16's 3.0 s
+    (measured 2.6 and 2.7 s), where the default, the operator stick's 0.012 N.m, takes 3.45
+    and 3.35 s (the first trial of the default course's campaign, `_results`)."""
+    from sitl import experiment as ex
+
+    whole = ex.run_trial(ex.TrialSpec(seed=1, switch=True,
+                                      variant=ex.Variant(handover_torque_nm=0.018)))
+    stick = next(r for r in _by(_results("default"), True) if r.spec.seed == 1)
+    for result, fast in ((whole, True), (stick, False)):
+        done = [e for e in result.metrics["switch_timeline"] if e["switched_s"] is not None]
+        assert len(done) == 2, result.metrics["switch_timeline"]
+        took = [e["switched_s"] - e["requested_s"] for e in done]
+        assert all((t < 3.0) == fast for t in took), (fast, took)
+    assert whole.metrics["completed"] and stick.metrics["completed"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
 def test_six_blimps_fly_a_follow_tree():
     """Six blimps (five followers, the default course, no switching): the ground station plans
     a follow tree (docs/groundstation.md "The follow tree"): blimps follow followers, every

@@ -92,8 +92,10 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop(handover):
     from sitl.world import World
 
     auto = handover == "auto"
+    # (the handover at the airframe's whole yaw torque: the swarm file's number reaches it)
     cfg = sitl_config(3, tinted=True, formation=Formation(handover=handover,
-                                                          handover_keep_tracks=auto))
+                                                          handover_keep_tracks=auto,
+                                                          handover_torque_nm=0.018))
     # the automatic handover needs the layout to place the new leader: the pilot holds for
     # the start-up look-round first (without it the layout never places blimp 3, nothing
     # turns the leader and the pilot yaws it by hand, the paper's way)
@@ -101,11 +103,13 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop(handover):
                           params=PilotParams(cruise=0.35, start_hold_s=12.0 if auto else 0.0))
     with World(3, seed=1, scenario="triangle", livery="tinted") as world:
         session = LockstepSession(world, cfg, pilot)
-        errors, yaw_while_pending, turned = [], [], []
+        errors, yaw_while_pending, turned, torques = [], [], [], []
         session.samplers.append(lambda now, poses: (
             yaw_while_pending.append(abs(session.pipeline.last_command.yaw))
             if session.pipeline.swarm.pending else None,
-            turned.append(session.pipeline.handover_turning)))
+            turned.append(session.pipeline.handover_turning),
+            torques.append(abs(session.setpoints[1].torque_z_nm))
+            if session.pipeline.status[1].slot_mode == "handover" else None))
         for _ in range(64 if auto else 40):
             session.run(0.5)
             errors += [a.text for a in session.pipeline.swarm.alerts()
@@ -124,6 +128,9 @@ def test_leader_switch_at_a_sharp_turn_in_closed_loop(handover):
     assert all(end.valid.values())
     if auto:
         assert any(turned)                                # the ground station turned it
+        # at [formation] handover_torque_nm at full stick, beyond the operator stick's
+        assert max(torques) == pytest.approx(cfg.formation.handover_torque_nm)
+        assert max(torques) > session.pipeline.scale.torque_z_max_nm
         # the pilot's stick decays at its slew rate after the request, then stays off
         assert yaw_while_pending and max(yaw_while_pending[10:]) == 0.0
         # blimp 2 keeps following blimp 1 through the switch, then regroups on blimp 3 where
