@@ -154,43 +154,28 @@ def test_the_automatic_handover_turns_the_old_leader_and_keeps_the_third_on_a_tr
 
 @pytest.mark.slow
 @pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
-def test_the_handover_brake_shortens_the_pivot():
-    """With the handover's brake (off by default; docs/experiment.md "Braking the old leader")
-    the old leader stops instead of coasting through its pivot: each switch of seed 1 happens
-    within issue 16's 3.0 s (measured 2.6 and 2.35 s), where the same seed without it takes
-    3.45 and 3.65 s (the first trial of the default course's campaign, `_results`)."""
+@pytest.mark.parametrize("change,contact_free", [({"handover_brake_per_m_s": 2.0}, True),
+                                                 ({"handover_torque_nm": 0.018}, False)],
+                         ids=["brake", "torque"])
+def test_a_faster_pivot_switches_within_three_seconds(change, contact_free):
+    """Two ways to cut the old leader's pivot, both off by default: the handover's brake (it
+    stops instead of coasting through the turn; docs/experiment.md "Braking the old leader";
+    measured 2.6 and 2.35 s, no contact) and the airframe's whole yaw torque, 0.018 N.m
+    instead of the operator stick's 0.012 ("The handover's yaw authority"; measured 2.7 and
+    2.65 s, one contact start, as the recorded flight has). Each switch of seed 1 then happens
+    within issue 16's 3.0 s, where the same seed as recorded takes 3.45 and 3.35-3.65 s (the
+    first trial of the default course's campaign, `_results`)."""
     from sitl import experiment as ex
 
-    braked = ex.run_trial(ex.TrialSpec(seed=1, switch=True,
-                                       variant=ex.Variant(handover_brake_per_m_s=2.0)))
+    faster = ex.run_trial(ex.TrialSpec(seed=1, switch=True, variant=ex.Variant(**change)))
     plain = next(r for r in _by(_results("default"), True) if r.spec.seed == 1)
-    for result, fast in ((braked, True), (plain, False)):
+    for result, fast in ((faster, True), (plain, False)):
         done = [e for e in result.metrics["switch_timeline"] if e["switched_s"] is not None]
         assert len(done) == 2, result.metrics["switch_timeline"]
         took = [e["switched_s"] - e["requested_s"] for e in done]
         assert all((t < 3.0) == fast for t in took), (fast, took)
-    assert braked.metrics["completed"] and braked.collisions == 0
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
-def test_the_handovers_whole_yaw_authority_shortens_the_pivot():
-    """The handover turning the old leader with the airframe's whole differential thrust
-    ([formation] handover_torque_nm 0.018 N.m, not the default; docs/experiment.md "The
-    handover's yaw authority"): each switch of seed 1 happens within issue 16's 3.0 s
-    (measured 2.6 and 2.7 s), where the default, the operator stick's 0.012 N.m, takes 3.45
-    and 3.35 s (the first trial of the default course's campaign, `_results`)."""
-    from sitl import experiment as ex
-
-    whole = ex.run_trial(ex.TrialSpec(seed=1, switch=True,
-                                      variant=ex.Variant(handover_torque_nm=0.018)))
-    stick = next(r for r in _by(_results("default"), True) if r.spec.seed == 1)
-    for result, fast in ((whole, True), (stick, False)):
-        done = [e for e in result.metrics["switch_timeline"] if e["switched_s"] is not None]
-        assert len(done) == 2, result.metrics["switch_timeline"]
-        took = [e["switched_s"] - e["requested_s"] for e in done]
-        assert all((t < 3.0) == fast for t in took), (fast, took)
-    assert whole.metrics["completed"] and stick.metrics["completed"]
+    assert faster.metrics["completed"]
+    assert (faster.collisions == 0) == contact_free
 
 
 @pytest.mark.slow
