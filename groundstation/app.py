@@ -477,11 +477,10 @@ class Pipeline:
                 self.look_round, self.cfg.formation, sysid, tel.yaw_rad if tel else None,
                 command, t_s, tel.yaw_rate_rad_s if tel else None, self.look_round_returns)
             command = self._handover(sysid, command, tel, t_s)
-            sp = operator_setpoint(command, sysid, self.scale)
+            scale = self.scale
             if self.status[sysid].slot_mode == "handover":    # the handover turns it
-                sp = replace(sp, torque_z_nm=max(-1.0, min(1.0, command.yaw))
-                             * self.cfg.formation.handover_torque_nm)
-            return sp
+                scale = replace(scale, torque_z_max_nm=self.cfg.formation.handover_torque_nm)
+            return operator_setpoint(command, sysid, scale)
         target = self.swarm.follows(sysid)
         tel = self.fresh_telemetry(sysid, t_s)
         target_tel = self.fresh_telemetry(target, t_s) if target in self.status else None
