@@ -183,7 +183,9 @@ class Pipeline:
         # (on_setpoint), and its link's latency each way (the GroundStation sets both)
         self.own_motion = {b.sysid: OwnMotion(airframe_model(cfg.gains)) for b in cfg.blimps}
         self.latency_s: dict[int, float] = {}
-        self._compensated: set[int] = set()   # whose latency switched the prediction on
+        # whose latency switched the prediction on (with a minimum of 0: everyone's, always)
+        self._compensated: set[int] = (set(self.own_motion)
+                                       if cfg.gains.latency_compensation_min_s == 0.0 else set())
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -535,8 +537,7 @@ class Pipeline:
 
     def compensates(self, sysid: int) -> bool:
         """Whether sysid's loops and tracks use the own-motion prediction now."""
-        return self.cfg.gains.latency_compensation and (
-            sysid in self._compensated or self.cfg.gains.latency_compensation_min_s == 0.0)
+        return self.cfg.gains.latency_compensation and sysid in self._compensated
 
     def _predicted(self, sysid: int, target: int, t_s: float) -> TrackEstimate | None:
         """sysid's track of target as the loops use it: predicted from the track's time to
