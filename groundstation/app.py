@@ -523,8 +523,12 @@ class Pipeline:
     def set_latency(self, sysid: int, latency_s: float) -> bool:
         """The link latency the own-motion model takes each way (float32, as the tlog's
         "lat_" record keeps it). True when it changed. The prediction is made for sysid from
-        when it reaches [gains] latency_compensation_min_s until it falls below 0.8 of it."""
+        when it reaches [gains] latency_compensation_min_s until it falls below 0.8 of it.
+        A latency that is not a finite number of seconds >= 0 (a damaged record in a replay) is
+        not taken: False, the one before stands."""
         value = float(np.float32(latency_s))
+        if not (math.isfinite(value) and value >= 0.0):
+            return False
         if self.latency_s.get(sysid, 0.0) == value:
             return False
         self.latency_s[sysid] = value

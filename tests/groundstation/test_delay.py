@@ -156,6 +156,9 @@ def test_the_prediction_is_switched_on_by_the_latency_with_hysteresis():
         assert pipe.compensates(2) is on, (latency, on)
     assert not pipe.compensates(3)                     # per blimp
     assert pipe.set_latency(2, 0.3) is False           # unchanged: no record to write
+    for damaged in (math.nan, math.inf, -0.2):          # not a latency: not taken
+        assert pipe.set_latency(2, damaged) is False
+        assert pipe.latency_s[2] == pytest.approx(0.3) and pipe.compensates(2)
     cfg = sitl_config(3)
     off = Pipeline(dataclasses.replace(cfg, gains=dataclasses.replace(
         cfg.gains, latency_compensation=False)))

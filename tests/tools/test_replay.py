@@ -8,6 +8,7 @@ for bit, the layout within the microsecond of its telemetry stamps."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import time
@@ -154,6 +155,42 @@ def test_replay_gives_the_live_detections_and_estimates(session, tmp_path):
     res = run_cli("plot", tmp_path / "replay" / "replay.tlog", "-o", tmp_path / "plots")
     assert res.rc == 0, res.err
     assert plot_notes(res)["follower"] == ""
+
+
+@needs_firmware
+def test_damaged_latency_records_are_skipped_and_counted(session, tmp_path):
+    """A "lat_" record that names no blimp of the session, or carries no latency (NaN, < 0),
+    is counted and left out of the own-motion model (Pipeline.set_latency refuses a value that
+    is not a latency too: test_delay); the replay still remakes every other record to the
+    bit and copies the damaged records as they were."""
+    import shutil
+
+    import mavlink_dialect
+    from groundstation.config import sitl_config
+    from tools.blimp_log.replay import replay
+
+    copy = tmp_path / "session"
+    shutil.copytree(session, copy)
+    dialect = mavlink_dialect.load()
+    mav = dialect.MAVLink(None, srcSystem=sitl_config(3).gcs_sysid)
+    last = list(TlogReader(copy / "session.tlog"))[-1].t_us
+    bad = [(b"lat_x", 0.2), (b"lat_9", 0.2), (b"lat_", 0.2), (b"lat_2", math.nan),
+           (b"lat_2", -1.0), (b"lat_\xd9\xa3", 0.2), (b"lat_\xff", 0.2)]
+    with open(copy / "session.tlog", "ab") as f:
+        for k, (name, value) in enumerate(bad + [(b"lat_2", 0.3)]):
+            msg = dialect.MAVLink_named_value_float_message(0, name, value)
+            f.write((last + 1000 * (k + 1)).to_bytes(8, "big") + bytes(msg.pack(mav)))
+            mav.seq = (mav.seq + 1) % 256
+    report = replay(copy, tmp_path / "replay")
+    assert report.bad_records == len(bad)
+    assert f"{len(bad)} damaged latency records skipped" in report.text()
+    assert report.identical == report.replayed == report.frames
+    assert report.flag_mismatches == {} and report.missing_records == 0
+    assert all(report.max_abs[kind] == 0.0 for kind in ("d", "psi", "lx", "ly", "lh"))
+    # the records are copied as they were
+    tail = [r.msg.get_msgbuf() for r in TlogReader(tmp_path / "replay" / "replay.tlog")]
+    assert tail[-len(bad) - 1:] == [r.msg.get_msgbuf() for r in
+                                    TlogReader(copy / "session.tlog")][-len(bad) - 1:]
 
 
 @needs_firmware

@@ -20,6 +20,7 @@ identical, and the largest differences of each estimate record kind.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -52,6 +53,7 @@ class ReplayReport:
     max_abs: dict = field(default_factory=dict)      # kind -> largest |replay - live|
     flag_mismatches: dict = field(default_factory=dict)   # kind -> records that differ
     missing_records: int = 0        # live estimate records the replay could not make
+    bad_records: int = 0            # damaged "lat_" records (no such blimp, not a latency)
     session_s: float = 0.0          # the session's length (its last record)
     wall_s: float = 0.0
     video_bytes: int = 0
@@ -67,7 +69,9 @@ class ReplayReport:
                  f"{self.identical} of {self.replayed}",
                  f"estimate records: {self.steps} control steps remade"
                  + (f", {self.missing_records} records not remade" if self.missing_records
-                    else "")]
+                    else "")
+                 + (f", {self.bad_records} damaged latency records skipped"
+                    if self.bad_records else "")]
         for kind in FLOAT_KINDS:
             if kind in self.max_abs:
                 lines.append(f"  {kind}_*: largest |replay - live| {self.max_abs[kind]:.3g}")
@@ -208,7 +212,11 @@ def replay(session: str | Path, out: str | Path | None = None, swarm: str | None
                                       msg.force_x_n)
         elif (kind == "NAMED_VALUE_FLOAT" and src == cfg.gcs_sysid
               and _name(msg).startswith("lat_")):
-            pipeline.set_latency(int(_name(msg)[4:]), float(msg.value))
+            latency_of = _latency_sysid(_name(msg), pipeline.status)
+            if latency_of is None or not (math.isfinite(msg.value) and msg.value >= 0.0):
+                report.bad_records += 1      # not one the live session wrote: kept, not taken
+            else:
+                pipeline.set_latency(latency_of, float(msg.value))
         elif kind in ("NAMED_VALUE_INT", "NAMED_VALUE_FLOAT") and src == cfg.gcs_sysid:
             name = _name(msg)
             if name == "leader":        # a control step's first record: remake its records
@@ -246,6 +254,15 @@ def _remake(pipeline, recorder, leader: int, now_s: float, time_ms: int) -> dict
     layout = pipeline.layout_at(now_s, leader)
     msgs += recorder.layout_records(layout, time_ms)
     return {_name(m): (recorder.pack(m), float(m.value)) for m in msgs}
+
+
+def _latency_sysid(name: str, blimps) -> int | None:
+    """The blimp a "lat_<k>" record names, or None where k is not one of the session's."""
+    digits = name[4:]
+    if not (digits.isascii() and digits.isdigit()):
+        return None
+    sysid = int(digits)
+    return sysid if sysid in blimps else None
 
 
 def _name(msg) -> str:
