@@ -74,6 +74,33 @@ H_FULL = np.zeros((3, 6))
 H_FULL[0, 0] = H_FULL[1, 2] = H_FULL[2, 4] = 1.0
 H_BEARING = np.zeros((1, 6))
 H_BEARING[0, 2] = 1.0
+H_RANGE = np.zeros((1, 6))
+H_RANGE[0, 0] = 1.0
+# a clipped outline's l_f, less these, for the detector's noise (clipped_range_max)
+CLIP_LENGTH_FRACTION = 0.93
+CLIP_LENGTH_MARGIN_PX = 1.0
+
+
+def clipped_range_max(det: Detection, cal: Calibration, bearing_rad: float) -> float | None:
+    """The farthest a clipped detection's target can be at bearing_rad [m, horizontal]: its
+    outline in view is no taller than the whole one, so eq (2) on the visible l_f (less a noise
+    margin) bounds the depth z from above, and d <= z / (cos(psi) cos^2(theta)), theta the
+    outline's angle above or below the axis (perspective draws an outline off the axis
+    taller); plus the silhouette's tangent-cone term at its largest (half the envelope's
+    length), or a band's radius (the band is on the hull's near side). None where too little
+    is in view to bound anything (docs/groundstation.md "Estimation")."""
+    lf = det.length_px * CLIP_LENGTH_FRACTION - CLIP_LENGTH_MARGIN_PX
+    c = math.cos(bearing_rad)
+    if not (lf > 0.0 and c > 0.1):
+        return None
+    # above or below the axis the outline is drawn taller (perspective): at most 1 / cos^2
+    cos2_v = 1.0 / (1.0 + ((det.centre_px[1] - cal.principal_point_px[1]) / cal.focal_px) ** 2)
+    d = cal.focal_px * det.reference_m / lf / c / cos2_v
+    if det.method == "silhouette" and det.body_length_m > det.reference_m:
+        d = math.hypot(d, det.body_length_m / 2.0)
+    else:       # a band is on the hull's near side: up to its radius nearer than the centre
+        d += det.reference_m / 2.0
+    return d
 
 
 @dataclass(frozen=True)
@@ -87,6 +114,10 @@ class TrackParams:
     range_accel_sigma_m_s2: float = 0.4
     bearing_accel_sigma_rad_s2: float = 1.0
     vertical_accel_sigma_m_s2: float = 0.3
+    # a clipped detection bounds the range from above (clipped_range_max): a track farther
+    # than that bound is brought to it
+    clipped_range_bound: bool = True
+    clipped_range_sigma: float = 0.05     # ... with this relative sigma
 
 
 @dataclass(frozen=True)
@@ -105,7 +136,8 @@ class TrackEstimate:
 
 class Track:
     """Kalman filter on [d, d', psi, psi', y, y'] (constant velocity) for one (observer, target)
-    pair. Measurements [d, psi, y] from eqs (2)-(3), or psi alone from a clipped detection. The
+    pair. Measurements [d, psi, y] from eqs (2)-(3), or psi alone from a clipped detection (and
+    the upper bound of the range its outline gives, where the track is beyond it). The
     observer's own yaw rate (gyro, positive nose right) enters as a control input: psi' -= r."""
 
     def __init__(self, target_sysid: int, cal: Calibration, params: TrackParams | None = None):
@@ -185,6 +217,19 @@ class Track:
         self.accepted += 1
         return True
 
+    def _bound_range(self, det: Detection) -> None:
+        """A clipped detection's outline in view says how far the target can be at most
+        (clipped_range_max at the track's bearing): a track beyond that is brought to it, a
+        range measurement of the bound (sigma clipped_range_sigma of it), never gated: the
+        bound is what the image shows. Nearer than the bound, nothing changes (the target may
+        be nearer, the cut outline cannot say how much)."""
+        bound = clipped_range_max(det, self.cal, float(self.x[2, 0]))
+        if bound is None or not self.x[0, 0] > bound:
+            return
+        sigma = self.p.clipped_range_sigma * bound
+        self.x, self.P = kf_update(self.x, self.P, np.array([[bound]]),
+                                   np.array([[sigma * sigma]]), H_RANGE)
+
     def update(self, t_s: float, det: Detection | None, yaw_rate_rad_s: float = 0.0) -> bool:
         """Advance to t_s and fuse a detection of this target (None: not seen in this frame).
         Returns True when a measurement was accepted."""
@@ -198,8 +243,11 @@ class Track:
                 return False
             psi = bearing_only(det, self.cal)
             R = np.array([[(self.p.pixel_sigma_px / self.cal.focal_px) ** 2 * 4.0]])
-            return self._gated_update(t_s, np.array([[psi]]), R, H_BEARING,
-                                      self.p.gate_chi2_1dof)
+            ok = self._gated_update(t_s, np.array([[psi]]), R, H_BEARING,
+                                    self.p.gate_chi2_1dof)
+            if ok and self.p.clipped_range_bound:
+                self._bound_range(det)
+            return ok
         rel = relative_position(det, self.cal)
         if stale or self.rejected_in_row >= self.p.reinit_after:
             self._start(t_s, rel, det)

@@ -119,3 +119,70 @@ def test_own_yaw_rate_moves_the_predicted_bearing():
     t = fly(track, 0.0, 2.0, lambda t: 1.5, noise_px=0.0)
     track.update(t + 0.5, None, yaw_rate_rad_s=0.3)
     assert track.estimate(t + 0.5).bearing_rad == pytest.approx(-0.15, abs=0.01)
+
+
+def test_a_target_approaching_at_the_frame_edge_is_ranged_by_its_cut_outline():
+    """A target seen only cut by the frame's edge gives its bearing, and its outline in view an
+    upper bound of its range (estimate.clipped_range_max): a track farther than the bound is
+    brought to it, so a target that closes in at the edge is not ranged where it was (the LR
+    course: a follower's track held 1.56 m while its leader closed to 0.4 m)."""
+    def approach(params: TrackParams) -> tuple[float, float]:
+        track = Track(2, CAL, params)
+        t = fly(track, 0.0, 2.0, lambda t: 1.5, bearing=lambda t: 0.5)
+        rng = np.random.default_rng(1)
+        d = 1.5
+        for k in range(int(2.0 * FPS)):              # 0.45 m/s closer, cut by the edge
+            d = 1.5 - 0.45 * (k + 1) / FPS
+            assert track.update(t + (k + 1) / FPS, detection(d, 0.5, noise_px=0.5, rng=rng,
+                                                             clipped=True))
+        return track.estimate(t + 2.0).distance_m, d
+
+    bounded, true_d = approach(TrackParams(clipped_range_bound=True))
+    frozen, _ = approach(TrackParams(clipped_range_bound=False))
+    assert true_d == pytest.approx(0.6)
+    assert frozen > 1.4                        # bearing only: the range stays where it was
+    assert true_d <= bounded < true_d / 0.93 + 0.25   # never nearer than the truth
+
+
+@pytest.mark.parametrize("livery", ["tinted", "band"])
+def test_a_cut_outline_never_bounds_the_range_below_the_truth(livery):
+    """clipped_range_max on the simulator's frames of a target cut by the frame's edge (0.45-1.65
+    m, bearings 0.45-0.76 rad either side, 0.05 and 0.3 m below the camera, every 45 deg of its
+    yaw, as rendered and through JPEG): the bound is at or beyond the true horizontal distance
+    in every frame, and for the tinted envelope within 1.5 times it in most."""
+    import cv2
+
+    from groundstation.config import sitl_config
+    from groundstation.estimate import clipped_range_max
+    from groundstation.vision import BlimpDetector, targets_for
+    from sitl.camera import Cameras
+    from sitl.frames import euler_to_quat, quat_to_rotmat
+    from sitl.params import CameraParams
+
+    params = CameraParams()
+    cams = Cameras(params, 2, np.random.default_rng(3), [1, 2], livery)
+    cfg = sitl_config(2, tinted=livery == "tinted")
+    cal = cfg.blimp(1).calibration
+    det = BlimpDetector(targets_for(1, cfg.blimps))
+    observer = np.array([5.0, 4.0, -1.2])
+    camera = observer + np.array(params.position_m)
+    ratios = []
+    for d in (0.45, 0.75, 1.05, 1.35, 1.65):
+        for b in (-0.76, -0.6, -0.45, 0.45, 0.6, 0.76):
+            for dz in (0.05, 0.3):
+                for k in range(8):
+                    target = camera + [d * math.cos(b), d * math.sin(b), dz]
+                    cams.render(np.stack([observer, target]), quat_to_rotmat(euler_to_quat(
+                        np.zeros(2), np.zeros(2), np.array([0.0, b + math.radians(45 * k)]))))
+                    frame = cams.frames[0].copy()
+                    jpeg = cv2.imdecode(cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY,
+                                                                     85])[1], cv2.IMREAD_COLOR)
+                    for img in (frame, jpeg):
+                        for x in det.detect(img):
+                            if x.sysid == 2 and x.clipped:
+                                ratios.append(clipped_range_max(x, cal, b) / d)
+    ratios = np.array(ratios)
+    assert len(ratios) > 300
+    assert ratios.min() >= 1.0, ratios.min()
+    if livery == "tinted":
+        assert np.mean(ratios <= 1.5) > 0.5
