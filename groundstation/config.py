@@ -182,8 +182,9 @@ class Formation:
     handover_gain_per_rad: float = 2.5
     # the handover's yaw torque at full stick [N.m], as the operator's stick (StickScale 0.012);
     # up to the airframe's whole differential thrust, 0.018 (2 x 0.06 N x 0.15 m), the pivot
-    # is faster: 3.45 -> 2.65 s median, but LR lost 2 of 18 (docs/experiment.md "The
-    # handover's yaw authority")
+    # is faster: 3.45 -> 2.65 s median, and with the cut-outline range bound it completes the
+    # default course, the zigzag and LR 20/20, but with an area RMSE 0.05-0.08 m^2 higher
+    # (docs/experiment.md "A cut outline bounds the range; the handover's torque again")
     handover_torque_nm: float = 0.012
     handover_damping_s: float = 0.8
     # ... and may brake it: a reverse forward stick of handover_brake_per_m_s per m/s of the
