@@ -86,6 +86,11 @@ class Telemetry:
     time_boot_ms: int = -1              # [ms] since the firmware started; -1: unknown
 
 
+def is_latency(value: float) -> bool:
+    """A link latency the own-motion model may take: a finite number of seconds >= 0."""
+    return math.isfinite(value) and value >= 0.0
+
+
 def telemetry_from_state(msg: Any, t_s: float) -> Telemetry:
     """A BLIMP_STATE message -> Telemetry (fields as in blimp.xml)."""
     return Telemetry(t_s, float(msg.height_m), float(msg.climb_rate_m_s), float(msg.roll_rad),
@@ -527,7 +532,7 @@ class Pipeline:
         A latency that is not a finite number of seconds >= 0 (a damaged record in a replay) is
         not taken: False, the one before stands."""
         value = float(np.float32(latency_s))
-        if not (math.isfinite(value) and value >= 0.0):
+        if not is_latency(value):
             return False
         if self.latency_s.get(sysid, 0.0) == value:
             return False

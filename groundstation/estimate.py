@@ -98,7 +98,7 @@ def clipped_range_max(det: Detection, cal: Calibration, bearing_rad: float) -> f
     d = cal.focal_px * det.reference_m / lf / c / cos2_v
     if det.method == "silhouette" and det.body_length_m > det.reference_m:
         d = math.hypot(d, det.body_length_m / 2.0)
-    else:       # a band is on the hull's near side: up to its radius nearer than the centre
+    else:       # a band (or a marker) is on the hull's near side: up to its radius nearer
         d += det.reference_m / 2.0
     return d
 

@@ -239,12 +239,11 @@ def _config(v: Variant):
     from groundstation.config import Calibration, focal_from_fov, sitl_config
 
     cfg = sitl_config(v.followers + 1, tinted=(v.livery == "tinted"))
-    if v.handover_brake_per_m_s:
-        cfg = replace(cfg, formation=replace(cfg.formation,
-                                             handover_brake_per_m_s=v.handover_brake_per_m_s))
-    if v.handover_torque_nm:
-        cfg = replace(cfg, formation=replace(cfg.formation,
-                                             handover_torque_nm=v.handover_torque_nm))
+    # the handover's options the variant sets (0: the swarm file's)
+    handover = {k: x for k, x in (("handover_brake_per_m_s", v.handover_brake_per_m_s),
+                                  ("handover_torque_nm", v.handover_torque_nm)) if x}
+    if handover:
+        cfg = replace(cfg, formation=replace(cfg.formation, **handover))
     w, h = 320, 240
     cal = Calibration(focal_from_fov(w, math.radians(v.hfov_deg)), (w / 2, h / 2), (w, h))
     return replace(cfg, blimps=tuple(replace(b, calibration=cal) for b in cfg.blimps))

@@ -20,7 +20,6 @@ identical, and the largest differences of each estimate record kind.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -127,6 +126,7 @@ def replay(session: str | Path, out: str | Path | None = None, swarm: str | None
         EstimateRecorder,
         Pipeline,
         SessionLog,
+        is_latency,
         telemetry_from_state,
     )
     from groundstation.recording import VideoReader
@@ -213,7 +213,7 @@ def replay(session: str | Path, out: str | Path | None = None, swarm: str | None
         elif (kind == "NAMED_VALUE_FLOAT" and src == cfg.gcs_sysid
               and _name(msg).startswith("lat_")):
             latency_of = _latency_sysid(_name(msg), pipeline.status)
-            if latency_of is None or not (math.isfinite(msg.value) and msg.value >= 0.0):
+            if latency_of is None or not is_latency(msg.value):
                 report.bad_records += 1      # not one the live session wrote: kept, not taken
             else:
                 pipeline.set_latency(latency_of, float(msg.value))
