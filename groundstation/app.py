@@ -103,10 +103,10 @@ PREDICT_FRAME_AGE_MAX_S = 0.25  # a track its camera has not updated this long i
 REASSIGN_EVERY_S = 1.0    # slot assignment reconsidered this often (Pipeline.slot_for) ...
 REASSIGN_GAIN_M = 0.3     # ... and changed only for a gain this large (summed distance)
 TREE_REPLAN_S = 2.0       # the follow tree re-planned this often (Pipeline._plan_tree) ...
-TREE_VIEW_RAD = 0.4        # ... to a blimp it sees, or that the layout places this near its axis
+TREE_VIEW_RAD = 0.4        # ... to a blimp it sees this near its camera's axis, or that the
+                          # layout places there (one that holds a track of whom it follows:
+                          # only to one it sees there)
 TREE_HOLD_S = 5.0         # ... a blimp re-targeted no sooner again unless it lost its target
-TREE_SETTLE_S = 8.0       # ... and, this long after a lead change, one that holds a track of
-                          # whom it follows only to a blimp it holds a track of too
 JOIN_MIN_RANGE_FRACTION = 0.8   # a follower of a follower joins the leader no nearer (can_join)
 
 
@@ -178,7 +178,6 @@ class Pipeline:
         self._shape: dict[int, tuple[formation.Slot, ...]] = {}
         # the follow tree (formation.follow_tree), for more followers than the leader takes
         self._tree_leader = self.swarm.leader
-        self._tree_lead_s = -math.inf      # when the lead last passed on (_plan_tree)
         self._tree_next_s = 0.0
         self._tree_planned = False         # a plan has placed every follower (_assign_slots)
         self._tree_changed: dict[int, float] = {}
@@ -299,12 +298,19 @@ class Pipeline:
                 and est.distance_sigma_m <= f.range_sigma_max_m
                 and est.distance_m >= JOIN_MIN_RANGE_FRACTION * f.d_setpoint_m)
 
+    def can_follow_in_view(self, observer: int, target: int, t_s: float) -> bool:
+        """can_follow, with target within TREE_VIEW_RAD of observer's camera axis: one seen
+        near the frame's edge (the half field of view is 0.61 rad) leaves it at the next turn
+        of either blimp (docs/experiment.md "Six blimps: a seen parent in view")."""
+        return (self.can_follow(observer, target, t_s)
+                and abs(self.estimate(observer, target, t_s).bearing_rad) <= TREE_VIEW_RAD)
+
     def can_see(self, observer: int, target: int, t_s: float) -> bool:
-        """observer can follow target by its camera now (can_follow), or the layout places
-        target in its view: no nearer than JOIN_MIN_RANGE_FRACTION of d_setpoint, no farther
-        than regroup_range_max_m, within TREE_VIEW_RAD of its camera's axis (the follow tree's
-        candidates)."""
-        if self.can_follow(observer, target, t_s):
+        """observer can follow target by its camera now, in view (can_follow_in_view), or the
+        layout places target there: no nearer than JOIN_MIN_RANGE_FRACTION of d_setpoint, no
+        farther than regroup_range_max_m, within TREE_VIEW_RAD of its camera's axis (the follow
+        tree's candidates)."""
+        if self.can_follow_in_view(observer, target, t_s):
             return True
         est = self._layout_now
         line = formation.sight_line(est.blimps.get(observer), est.blimps.get(target),
@@ -340,17 +346,15 @@ class Pipeline:
         """formation.follow_tree every TREE_REPLAN_S from the layout, while no switch is pending
         (and from TREE_REPLAN_S after the lead changed): each blimp whose planned target differs
         is re-targeted, unless it was less than TREE_HOLD_S ago and it still holds a valid
-        track of whom it follows, or, less than TREE_SETTLE_S after the lead changed, it holds a
-        valid track of whom it follows and could not follow the planned one by its camera
-        (can_follow): right after a hand-over the layout's placements of the others are the
-        least sure, and trading a seen target for a placed one lost blimps (docs/experiment.md
-        "The tree after a hand-over")."""
+        track of whom it follows, or it holds a valid track of whom it follows and could not
+        follow the planned one by its camera in view (can_follow_in_view): a seen target is
+        never traded for one the layout merely places, nor for one at the frame's edge; both
+        lost blimps (docs/experiment.md "The tree after a hand-over" and "Six blimps: a seen
+        parent in view")."""
         leader = self.swarm.leader
         if not self.tree_active:
             return
         if self.swarm.pending or leader != self._tree_leader:
-            if leader != self._tree_leader:
-                self._tree_lead_s = t_s
             self._tree_leader, self._tree_next_s = leader, t_s + TREE_REPLAN_S
             return
         est = self._layout_now
@@ -370,9 +374,9 @@ class Pipeline:
             if (t_s - self._tree_changed.get(s, -math.inf) < TREE_HOLD_S
                     and self.has_track(s, current[s], t_s)):
                 continue
-            if (t_s - self._tree_lead_s < TREE_SETTLE_S and self.has_track(s, current[s], t_s)
-                    and not self.can_follow(s, target, t_s)):
-                continue        # just after a hand-over: a seen target for one only placed
+            if (self.has_track(s, current[s], t_s)
+                    and not self.can_follow_in_view(s, target, t_s)):
+                continue        # a seen target for one only placed, or at the frame's edge
             self.swarm.retarget(s, target, t_s)
             self._tree_changed[s] = t_s
 

@@ -587,38 +587,48 @@ def _column_layout(leader: int, order):
     return LayoutEstimate(0.0, leader, blimps)
 
 
-@pytest.mark.parametrize("lead_passed", [False, True])
-def test_after_a_lead_change_the_tree_keeps_seen_targets_for_unseen_ones(lead_passed):
-    # six blimps, all following the leader; the tree plans chains (tree_leader_children). Each
-    # holds a track of whom it follows; the layout places the planned parents in view but no
-    # blimp has a track of another follower yet. Without a lead change they are re-targeted
-    # at the first plan; within TREE_SETTLE_S of a lead change only where they see the new
-    # parent, so here at the first plan after it has passed
+@pytest.mark.parametrize("case,retargeted", [
+    ("placed only", False),        # a seen target is not traded for one the layout places
+    ("placed only, lead passed", False),
+    ("seen in view", True),
+    ("seen at the edge", False),   # beyond TREE_VIEW_RAD: it is about to leave the frame
+    ("lost whom it follows", True),  # nothing to keep: the placed one is taken
+])
+def test_the_tree_trades_a_seen_target_only_for_one_seen_in_view(case, retargeted):
+    # six blimps, all following the leader; the tree plans chains (tree_leader_children), the
+    # layout placing the planned parents in view (can_see). A blimp that holds a valid track
+    # of whom it follows is re-targeted only to a parent it follows by its camera within
+    # TREE_VIEW_RAD of its axis (docs/experiment.md "Six blimps: a seen parent in view")
     from groundstation import app as gs_app
 
     pipe = Pipeline(sitl_config(6))
     leader = pipe.swarm.leader
     order = pipe.cfg.order
-    pipe.has_track = lambda o, g, t: True
-    pipe.can_follow = lambda o, g, t: g == leader
+    seen = case.startswith("seen")
+    bearing = 0.5 if case == "seen at the edge" else 0.1
+    assert 0.5 > gs_app.TREE_VIEW_RAD > 0.1
+    pipe.has_track = lambda o, g, t: case != "lost whom it follows" or g != leader
+    pipe.can_follow = lambda o, g, t: g == leader or seen
+    pipe.estimate = lambda o, g, t: TrackEstimate(g, 1.6, 0.0, bearing, 0.0, 0.0, 0.01, True,
+                                                  True, 0.02)
     pipe.can_see = lambda o, g, t: True
     pipe._layout_now = _column_layout(leader, order)
     t = 0.0
-    if lead_passed:
+    if case.endswith("lead passed"):
         pipe._tree_leader = next(s for s in order if s != leader)  # it led until now
         pipe._plan_tree(t)                                          # the change is noted
     followers = [s for s in order if s != leader]
-    retargeted = []
-    pipe.swarm.retarget = lambda s, g, ts: retargeted.append((ts, s, g))
+    changes = []
+    pipe.swarm.retarget = lambda s, g, ts: changes.append((ts, s, g))
     while t < 20.0:
         t = round(t + 0.05, 2)
         pipe._plan_tree(t)
-    first = min(ts for ts, _, _ in retargeted)
-    if lead_passed:
-        assert first == pytest.approx(8.0)      # TREE_SETTLE_S after it, not TREE_REPLAN_S (2 s)
+    to_followers = [(ts, s, g) for ts, s, g in changes if g != leader]
+    if retargeted:
+        assert to_followers and min(ts for ts, _, _ in to_followers) <= gs_app.TREE_REPLAN_S
+        assert {s for _, s, _ in to_followers} <= set(followers)
     else:
-        assert first <= gs_app.TREE_REPLAN_S
-    assert {s for _, s, g in retargeted if g != leader} <= set(followers)
+        assert not to_followers
 
 
 @pytest.mark.parametrize("mode,blimps,returns", [
