@@ -174,6 +174,7 @@ class Link:
         self._last_open_try: float | None = None
         self._timesync_sent: dict[int, float] = {}
         self._ping_sent: float | None = None
+        self._ping_msg: Any = None
         self.opened_at_s: float | None = None
         self.opens = 0
         self.last_error: str | None = None   # why the link is down (shown to the operator)
@@ -339,7 +340,14 @@ class Link:
     # -- send ----------------------------------------------------------------------------------
 
     def send(self, msg) -> bytes | None:
-        """Pack (sign) and write one message; returns the bytes, None when not connected."""
+        """Pack (sign) and write one message; returns the bytes, None when not connected.
+        Another MAV_CMD_REQUEST_MESSAGE while the ping is outstanding voids the ping: the two
+        COMMAND_ACKs cannot be told apart (neither echoes what was requested), and a lost ping
+        answered by the ACK of a request sent later measured a round trip it never had."""
+        if (self._ping_sent is not None and msg is not self._ping_msg
+                and getattr(msg, "command", None) == MAV_CMD_REQUEST_MESSAGE
+                and msg.get_type() == "COMMAND_LONG"):
+            self._ping_sent = None
         try:
             buf = msg.pack(self.mav)
         except Exception:  # noqa: BLE001 - a bad field must not take the loop down
@@ -371,9 +379,10 @@ class Link:
         if self._ping_sent is not None and now_s - self._ping_sent < 2.0:
             return None
         self._ping_sent = now_s
-        return self.send(self.dialect.MAVLink_command_long_message(
+        self._ping_msg = self.dialect.MAVLink_command_long_message(
             self.target_sysid, MAV_COMP_ID_AUTOPILOT1, MAV_CMD_REQUEST_MESSAGE, 0, 0.0,
-            0, 0, 0, 0, 0, 0))
+            0, 0, 0, 0, 0, 0)
+        return self.send(self._ping_msg)
 
     def send_timesync(self, now_s: float) -> bytes | None:
         ts1 = time.monotonic_ns()

@@ -172,6 +172,32 @@ def test_latency_from_a_command_ack(dialect, blimp):
     link.close()
 
 
+def test_a_lost_ping_is_not_answered_by_another_requests_ack(dialect, blimp):
+    # the ground station also asks for AUTOPILOT_VERSION with MAV_CMD_REQUEST_MESSAGE, once a
+    # second until the blimp answers; a COMMAND_ACK says neither which request it answers. A
+    # ping lost at 0 s and the version request sent at 1 s and answered 20 ms later measured
+    # a latency of 0.51 s (a lossy radio without any delay then steered 0.5 s ahead)
+    link = Link(f"udpout:127.0.0.1:{blimp.port}", 2, dialect=dialect)
+    link.open(0.0)
+    link.send_ping(0.0)
+    (lost,) = blimp.receive()                    # the blimp never answers this one
+    version = dialect.MAVLink_command_long_message(
+        2, 1, dialect.MAV_CMD_REQUEST_MESSAGE, 0,
+        float(dialect.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0, 0, 0, 0, 0, 0)
+    link.send(version)
+    (req,) = blimp.receive()
+    assert req.param1 == dialect.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    blimp.send(dialect.MAVLink_command_ack_message(req.command, 0))
+    poll_until(link, 1.02)
+    assert link.stats.latency_s is None          # not (1.02 - 0.0) / 2
+    assert link.send_ping(1.02) is not None      # the void ping no longer blocks the next
+    (ping,) = blimp.receive()
+    blimp.send(dialect.MAVLink_command_ack_message(ping.command, 0))
+    poll_until(link, 1.06)
+    assert link.stats.latency_s == pytest.approx(0.02)
+    link.close()
+
+
 def test_reopens_after_loss_and_not_before(dialect, blimp):
     link = Link(f"udpout:127.0.0.1:{blimp.port}", 2, loss_timeout_s=3.0, retry_s=2.0,
                 dialect=dialect)

@@ -360,10 +360,11 @@ def test_lossy_slow_radio_keeps_the_formation(lossy):
     SETTLE_S, its distance error RMS stays under the flight test's 0.25 m bar, no blimp touches
     another. It holds since the loops steer on the track predicted to when their setpoint
     lands (groundstation/delay.py; docs/groundstation.md "A lossy, slow radio"). Measured
-    (seed 1): 0.11 / 0.12 m, no track lost, no contact (without the predictor 0.38 / 0.35 m,
-    tracks lost 1.6 / 0.45 s). Not on every seed: over seeds 1-12 (24 followers) 0.27 m mean,
-    0.20 median, 15 of 24 under the bar, 4 of the 12 flights meet all three bars (without it:
-    0.60 m mean, none); the strict xfail below flies one that does not."""
+    (seed 1): 0.11 / 0.16 m, no track lost, no contact (without the predictor 0.38 / 0.35 m,
+    tracks lost 1.6 / 0.45 s). Not on every seed: over seeds 1-12 (24 followers) 0.24 m mean,
+    0.17 median, 18 of 24 under the bar, 6 of the 12 flights meet all three bars (without it:
+    0.60 m mean, none; before the ping's round trip was fixed, link.py: 0.27 m, 4 flights);
+    the strict xfail below flies one that does not."""
     formation_holds(lossy)
 
 
@@ -381,9 +382,9 @@ def test_without_the_latency_predictor_the_lossy_slow_radio_breaks_the_formation
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "not on every seed: seed 3 flies 0.46 / 0.16 m and touches once (no track lost); over "
-    "seeds 1-12, 0.27 m mean and 4 of 12 flights meet the bars: the distance loop still "
-    "swings at 300 ms (docs/groundstation.md 'A lossy, slow radio')"))
+    "not on every seed: seed 3 flies 0.26 / 0.11 m (no track lost, no contact); over seeds "
+    "1-12, 0.24 m mean and 6 of 12 flights meet the bars: 30 % loss and 300 ms together, "
+    "never either alone (docs/groundstation.md 'A lossy, slow radio')"))
 def test_lossy_slow_radio_keeps_the_formation_on_another_seed():
     """The bars of test_lossy_slow_radio_keeps_the_formation on seed 3: a strict xfail until
     they hold in general."""
