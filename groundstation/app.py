@@ -350,7 +350,7 @@ class Pipeline:
         follow the planned one by its camera in view (can_follow_in_view): a seen target is
         never traded for one the layout merely places, nor for one at the frame's edge; both
         lost blimps (docs/experiment.md "The tree after a hand-over" and "Six blimps: a seen
-        parent in view")."""
+        parent in view"). Neither holds a blimp whose chain is deeper than tree_depth_max."""
         leader = self.swarm.leader
         if not self.tree_active:
             return
@@ -371,11 +371,13 @@ class Pipeline:
         for s, target in plan.items():
             if target == current[s]:
                 continue
-            if (t_s - self._tree_changed.get(s, -math.inf) < TREE_HOLD_S
-                    and self.has_track(s, current[s], t_s)):
+            # a chain deeper than tree_depth_max (the lead passed on, or a parent moved
+            # deeper) takes the plan's target whatever it keeps
+            keep = (formation.chain_depth(current, leader, s)
+                    <= self.cfg.formation.tree_depth_max and self.has_track(s, current[s], t_s))
+            if keep and t_s - self._tree_changed.get(s, -math.inf) < TREE_HOLD_S:
                 continue
-            if (self.has_track(s, current[s], t_s)
-                    and not self.can_follow_in_view(s, target, t_s)):
+            if keep and not self.can_follow_in_view(s, target, t_s):
                 continue        # a seen target for one only placed, or at the frame's edge
             self.swarm.retarget(s, target, t_s)
             self._tree_changed[s] = t_s

@@ -178,6 +178,15 @@ def assign_slots(slots: Sequence[Slot], followers: Sequence[int], camera_ahead_m
     return out
 
 
+def chain_depth(follows: Mapping[int, int], leader: int, sysid: int) -> int:
+    """How many links from sysid to the leader through whom each follows (follows: follower ->
+    whom it follows); a chain that never reaches the leader (a cycle) counts past them all."""
+    hops, b = 0, sysid
+    while b != leader and hops <= len(follows):
+        b, hops = follows.get(b, leader), hops + 1
+    return hops
+
+
 def follow_tree(f: Formation, leader: int, followers: Sequence[int],
                 places: Mapping[int, tuple[float, float]], sees: Callable[[int, int], bool],
                 current: Mapping[int, int] | None = None) -> dict[int, int]:

@@ -631,6 +631,37 @@ def test_the_tree_trades_a_seen_target_only_for_one_seen_in_view(case, retargete
         assert not to_followers
 
 
+def test_chain_depth_counts_links_to_the_leader():
+    follows = {2: 1, 3: 2, 4: 3, 5: 4, 6: 1}
+    assert [formation.chain_depth(follows, 1, s) for s in (1, 2, 3, 4, 5, 6)] == [0, 1, 2, 3, 4, 1]
+    assert formation.chain_depth({2: 3, 3: 2}, 1, 2) > 2       # a cycle never reaches it
+
+
+def test_a_chain_deeper_than_the_bound_is_re_planned_whatever_it_keeps():
+    # after a hand-over the old chains hang one link deeper: 1 <- 2 <- 3 <- 4 <- 5, each with a
+    # valid track of whom it follows and no camera track of anyone else. The keep rules hold
+    # every blimp within tree_depth_max (3) where it is; blimp 5, four links deep, takes the
+    # plan's parent
+    pipe = Pipeline(sitl_config(6))
+    leader = pipe.swarm.leader
+    order = [s for s in pipe.cfg.order if s != leader]
+    assert pipe.cfg.formation.tree_depth_max == 3
+    chain = [leader, *order[:4]]
+    for parent, child in zip(chain, chain[1:], strict=False):
+        pipe.swarm.s.follows[child] = parent
+    pipe.has_track = lambda o, g, t: True
+    pipe.can_follow = lambda o, g, t: False
+    pipe.can_see = lambda o, g, t: True
+    pipe._layout_now = _column_layout(leader, pipe.cfg.order)
+    changes = []
+    pipe.swarm.retarget = lambda s, g, ts: changes.append((s, g))
+    for k in range(1, 41):
+        pipe._plan_tree(round(0.05 * k, 2))
+    deep = chain[4]
+    assert changes and {s for s, _ in changes} == {deep}
+    assert formation.chain_depth({**pipe.swarm.s.follows, **dict(changes)}, leader, deep) <= 3
+
+
 @pytest.mark.parametrize("mode,blimps,returns", [
     ("auto", 3, False), ("auto", 4, True), ("auto", 5, True), ("on", 3, True),
     ("off", 6, False)])
