@@ -368,19 +368,24 @@ class Pipeline:
         self._tree_planned = self._tree_planned or len(places) == len(followers)
         plan = formation.follow_tree(self.cfg.formation, leader, followers, places,
                                      lambda o, g: self.can_see(o, g, t_s), current)
+        depth_max = self.cfg.formation.tree_depth_max
+        actual = dict(current)      # who follows whom as this pass leaves it (nearest first)
         for s, target in plan.items():
             if target == current[s]:
                 continue
             # a chain deeper than tree_depth_max (the lead passed on, or a parent moved
             # deeper) takes the plan's target whatever it keeps
-            keep = (formation.chain_depth(current, leader, s)
-                    <= self.cfg.formation.tree_depth_max and self.has_track(s, current[s], t_s))
+            keep = (formation.chain_depth(actual, leader, s) <= depth_max
+                    and self.has_track(s, current[s], t_s))
             if keep and t_s - self._tree_changed.get(s, -math.inf) < TREE_HOLD_S:
                 continue
             if keep and not self.can_follow_in_view(s, target, t_s):
                 continue        # a seen target for one only placed, or at the frame's edge
+            if target != leader and formation.chain_depth(actual, leader, target) >= depth_max:
+                continue        # its parent was kept deeper than the plan put it
             self.swarm.retarget(s, target, t_s)
             self._tree_changed[s] = t_s
+            actual[s] = target
 
     def _regroup(self, observer: int, target: int) -> bool:
         """The last step's swarm layout places target where observer can turn to it and

@@ -662,6 +662,34 @@ def test_a_chain_deeper_than_the_bound_is_re_planned_whatever_it_keeps():
     assert formation.chain_depth({**pipe.swarm.s.follows, **dict(changes)}, leader, deep) <= 3
 
 
+def test_a_blimp_is_not_hung_below_a_parent_kept_deeper_than_planned():
+    # the plan puts blimp c under b and b under a follower at depth 1, but b keeps whom it
+    # follows now (a seen track; the planned parent only placed), three links deep: c under b
+    # would be four links deep, so c stays where it is until b has moved
+    pipe = Pipeline(sitl_config(6))
+    leader = pipe.swarm.leader
+    a, b, c, x, y = [s for s in pipe.cfg.order if s != leader]
+    for child, parent in ((a, leader), (x, a), (b, x), (c, leader), (y, leader)):
+        pipe.swarm.s.follows[child] = parent
+    assert formation.chain_depth(pipe.swarm.s.follows, leader, b) == 3
+    plan = {a: leader, b: a, c: b, x: leader, y: leader}
+    pipe.has_track = lambda o, g, t: True
+    pipe.can_follow = lambda o, g, t: (o, g) != (b, a)       # b cannot see its planned parent
+    pipe.can_follow_in_view = pipe.can_follow
+    pipe._layout_now = _column_layout(leader, pipe.cfg.order)
+    changes = []
+    pipe.swarm.retarget = lambda s, g, ts: changes.append((s, g))
+    from groundstation import app as gs_app
+    real = gs_app.formation.follow_tree
+    gs_app.formation.follow_tree = lambda *args, **kw: plan
+    try:
+        pipe._plan_tree(gs_app.TREE_REPLAN_S)
+    finally:
+        gs_app.formation.follow_tree = real
+    assert (c, b) not in changes and (b, a) not in changes
+    assert (x, leader) in changes                                # the rest of the plan goes
+
+
 @pytest.mark.parametrize("mode,blimps,returns", [
     ("auto", 3, False), ("auto", 4, True), ("auto", 5, True), ("on", 3, True),
     ("off", 6, False)])
