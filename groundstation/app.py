@@ -125,7 +125,8 @@ class BlimpStatus:
     frozen_since_s: float | None = None  # time of the image the frames keep repeating
     frozen_frames: int = 0
     controller_error: str | None = None  # the last step's exception, while it keeps failing
-    slot_mode: str = ""     # a follower's: slot, separating, holding or fallback (formation.py)
+    # a follower's: slot, separating, holding, pre-turn or fallback (formation.py)
+    slot_mode: str = ""
 
 
 class Pipeline:
@@ -514,6 +515,9 @@ class Pipeline:
         track = self._predicted(sysid, target, t_s)
         line = formation.sight_line(est.blimps.get(sysid), est.blimps.get(target),
                                     self.ahead[sysid]) if est is not None else None
+        if est is not None and cmd.mode != "separating" and self.swarm.regroups(sysid):
+            cmd = formation.pre_turn(self.cfg.formation, cmd, formation.sight_line(
+                est.blimps.get(sysid), est.blimps.get(self.swarm.leader), self.ahead[sysid]))
         inputs = formation.SlotInputs(
             following=following, target=target, track=track,
             own_height_m=tel.height_m if tel else None,
@@ -900,7 +904,7 @@ class LoopStats:
 MAV_COMP_ID_LOG = 155        # common.xml "Logging component": the estimate records' component
 RECORD_NAME_LEN = 10         # NAMED_VALUE_FLOAT / _INT name: char[10]
 # fm_<k>: a follower's formation mode (formation.SlotCommand.mode) as a number
-FORMATION_MODE_CODE = {"fallback": 0, "slot": 1, "separating": 2, "holding": 3}
+FORMATION_MODE_CODE = {"fallback": 0, "slot": 1, "separating": 2, "holding": 3, "pre-turn": 4}
 LAYOUT_NOT_PLACED, LAYOUT_PLACED, LAYOUT_OBSERVABLE = 0, 1, 2   # lo_<k>
 
 
@@ -918,7 +922,8 @@ class EstimateRecorder:
       relative to the leader's), NAMED_VALUE_INT "lo_<k>" (0 not placed, 1 placed, 2
       observable); none at a step where the layout failed;
     - for every follower flying to its formation slot (BlimpStatus.slot_mode set: following
-      with a valid track): NAMED_VALUE_INT "fm_<k>" (0 fallback, 1 slot, 2 separating, 3 holding);
+      with a valid track): NAMED_VALUE_INT "fm_<k>" (0 fallback, 1 slot, 2 separating, 3 holding,
+      4 pre-turn);
     - while a switch is pending (the switch timeline: requested at the first, switched at the
       step "leader" changes): NAMED_VALUE_INT "pending" (the asked-for leader) and "handover"
       (1: the automatic handover placed the new leader and turns the old one, 0: not).

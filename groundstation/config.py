@@ -97,7 +97,10 @@ FORMATION_BOUNDS = {"psi_setpoint_rad": (-math.inf, math.inf),
                     "thrust_feed_forward": (0.0, 1.0),
                     "look_round_stick": (0.0, 1.0), "regroup_turn_max_rad": (0.0, math.pi),
                     "edge_guard_rad": (0.0, math.pi),
-                    "search_directed_gain_per_rad": (0.0, math.inf)}
+                    "search_directed_gain_per_rad": (0.0, math.inf),
+                    "search_directed_torque_nm": (0.0, math.inf),
+                    "regroup_pre_turn_rad": (0.0, math.pi / 2.0),
+                    "regroup_pre_turn_from_rad": (0.0, math.pi)}
 # [gains] numbers that may be 0 (the predictor always on; its damping and drag terms, the
 # rotors' lag left out)
 GAINS_NON_NEGATIVE = {"latency_compensation_min_s", "yaw_damping_nm_s", "yaw_fin_damping_nm_s2",
@@ -130,12 +133,13 @@ class Formation:
     slot_turn_max_rad: float = 0.2
     slot_bearing_max_rad: float = 0.30  # never asks for the leader nearer the frame edge
     # Separation (formation.py slot_command): two hulls closer than this (hull to hull) push
-    # the follower back by up to separation_range_m and turn it by up to separation_turn_rad
-    # so that it moves away, over slot keeping
+    # the follower back by up to separation_range_m and turn its nose away from the other by up
+    # to separation_turn_rad, over slot keeping (0.15 toward the other before: a follower still
+    # driving on then steered into it; docs/experiment.md "The regroup turned in advance")
     separation_margin_m: float = 0.5
     separation_range_m: float = 0.8
     separation_ahead_max_m: float = 0.4   # one behind it: closer to its target by at most this
-    separation_turn_rad: float = 0.15
+    separation_turn_rad: float = 0.3
     # The follow tree (formation.follow_tree): the leader takes at most tree_leader_children
     # followers, every other blimp at most tree_children, no chain deeper than tree_depth_max;
     # the others follow a follower ahead of them that they see. Planned only while more blimps
@@ -180,12 +184,10 @@ class Formation:
     # moves; "operator": the paper's, the operator yaws it by hand (the Fig. 4 error says so)
     handover: str = "auto"
     handover_gain_per_rad: float = 2.5
-    # the handover's yaw torque at full stick [N.m], as the operator's stick (StickScale 0.012);
-    # up to the airframe's whole differential thrust, 0.018 (2 x 0.06 N x 0.15 m), the pivot
-    # is faster: 3.45 -> 2.65 s median, and with the cut-outline range bound it completes the
-    # default course, the zigzag and LR 20/20, but with an area RMSE 0.05-0.08 m^2 higher
-    # (docs/experiment.md "A cut outline bounds the range; the handover's torque again")
-    handover_torque_nm: float = 0.012
+    # the handover's yaw torque at full stick [N.m]: the airframe's whole differential thrust,
+    # 2 x 0.06 N x 0.15 m (the operator's stick, StickScale, has 0.012: the pivot took 3.45 s
+    # median with it, 2.65 s with this; docs/experiment.md "The regroup turned in advance")
+    handover_torque_nm: float = 0.018
     handover_damping_s: float = 0.8
     # ... and may brake it: a reverse forward stick of handover_brake_per_m_s per m/s of the
     # speed along its nose that the layout estimates (within handover_brake_max of full stick),
@@ -211,6 +213,12 @@ class Formation:
     # leader comes into its camera by itself)
     regroup_turn_max_rad: float = 1.6
     regroup_range_max_m: float = 2.6
+    # ... and, while it keeps following it and the layout places the leader beyond
+    # regroup_pre_turn_from_rad of its camera's axis, holds whom it follows regroup_pre_turn_rad
+    # to the far side of its frame: it is turned that much toward the leader when it regroups,
+    # so its blind turn is shorter (docs/experiment.md "The regroup turned in advance"); 0: off
+    regroup_pre_turn_rad: float = 0.3
+    regroup_pre_turn_from_rad: float = 0.5
     # a searching blimp the layout places within search_close_m straight ahead of its camera
     # (|bearing| < search_close_bearing_rad) backs away instead of turning: too near to be seen
     search_close_m: float = 1.0
@@ -228,6 +236,9 @@ class Formation:
     # bearing, less search_directed_damping_s per rad/s of the gyro rate; 0: the scan's torque
     search_directed_gain_per_rad: float = 2.5
     search_directed_damping_s: float = 0.8
+    # ... at this yaw torque at full turn [N.m]: the airframe's whole differential thrust (0:
+    # the yaw loop's limit, [gains] yaw.out_max, 0.012 N.m, as before)
+    search_directed_torque_nm: float = 0.018
 
 
 @dataclass(frozen=True)

@@ -258,7 +258,8 @@ PLACED_SIGMA_M = 0.5      # a layout position this well known (1 sigma) is used 
 class SlotCommand:
     range_m: float
     bearing_rad: float
-    mode: str            # "slot" (layout), "separating" (layout, a hull too near), "fallback"
+    mode: str            # "slot" (layout), "separating" (layout, a hull too near), "holding"
+    # (the asked-for new leader), "pre-turn" (pre_turn), "fallback"
 
 
 def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEstimate | None,
@@ -273,9 +274,10 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
     - separation first: each other blimp placed by the layout, in the follower's body frame
       (dx ahead, dy right), is inside the ellipse of semi-axes (L + m, D + m) (hull length L,
       diameter D, margin m) when q = |(dx / (L + m), dy / (D + m))| < 1; with p = 1 - q, one
-      ahead or beside (dx > -D) pushes the range setpoint back by p * separation_range_m and
-      turns the nose toward its side by p * separation_turn_rad (backing off along -nose then
-      carries the follower away), one behind turns the nose away from its side;
+      ahead or beside (dx > -D) pushes the range setpoint back by p * separation_range_m, one
+      behind lets it move on toward its target; either turns the nose away from the other's
+      side by p * separation_turn_rad (a follower still driving on when the other comes
+      alongside is then carried away from it);
     - else slot keeping: the slot's error across the follower's own nose (the leader's frame's
       lateral error for a follower turned like its leader) turns the nose toward the slot by
       clamp(slot_gain * e, +-slot_turn_max_rad), which moves it sideways while it moves (a
@@ -295,10 +297,11 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
         push = 1.0 - q
         side = math.copysign(push * f.separation_turn_rad, dy if dy != 0 else 1.0)
         if dx > -HULL_DIAMETER_M:
-            # it backs off: nose toward the other's side, so that moving backwards (along
-            # -nose) carries it away sideways too
+            # it backs off, nose away from the other's side: two followers that close on each
+            # other side by side are still driving on toward their target when the push
+            # begins (toward the other's side, as before, steered them into each other)
             back = max(back, push * f.separation_range_m)
-            turn += side
+            turn -= side
         elif not hold:
             # the other is behind: it moves on, closer to its target, nose away from the other
             # (not the asked-for new leader: nearer the pivoting leader it is no longer seen)
@@ -324,6 +327,20 @@ def slot_command(f: Formation, slot: Slot, camera_ahead_m: float, own: BlimpEsti
     _, across = in_body(own, x_slot, y_slot)
     turn = max(-f.slot_turn_max_rad, min(f.slot_turn_max_rad, f.slot_gain_rad_per_m * across))
     return SlotCommand(slot.range_m, max(-lim, min(lim, slot.bearing_rad - turn)), "slot")
+
+
+def pre_turn(f: Formation, cmd: SlotCommand,
+             leader_line: tuple[float, float] | None) -> SlotCommand:
+    """The regroup turned in advance: a blimp kept on whom it followed through a handover
+    (Swarm.regroups), whose layout places the leader at leader_line (sight_line: range,
+    bearing) beyond regroup_pre_turn_from_rad of its camera's axis, holds whom it follows
+    regroup_pre_turn_rad on the far side of its frame (bearing setpoint -pre * sign of the
+    leader's bearing): it is turned that much toward the leader before it regroups, and its
+    turn without a target in view is that much shorter. Else cmd unchanged."""
+    pre = f.regroup_pre_turn_rad
+    if pre <= 0.0 or leader_line is None or abs(leader_line[1]) <= f.regroup_pre_turn_from_rad:
+        return cmd
+    return SlotCommand(cmd.range_m, -math.copysign(pre, leader_line[1]), "pre-turn")
 
 
 def sight_line(own: BlimpEstimate | None, target: BlimpEstimate | None,
@@ -511,10 +528,11 @@ def step(state: SlotState, gains: Gains, formation: Formation, sysid: int, inp: 
         close = rng < formation.search_close_m and \
             abs(direction) < formation.search_close_bearing_rad
         if formation.search_directed_gain_per_rad > 0.0 and inp.own_yaw_rate_rad_s is not None:
-            # straight to the placed bearing at up to the yaw loop's torque, braked by the
-            # gyro rate so that it arrives facing it (the handover's law)
+            # straight to the placed bearing at up to search_directed_torque_nm (else the yaw
+            # loop's), braked by the gyro rate so that it arrives facing it (the handover's law)
             torque = turn_stick(formation.search_directed_gain_per_rad,
                                 formation.search_directed_damping_s, direction,
-                                inp.own_yaw_rate_rad_s) * gains.yaw.out_max
+                                inp.own_yaw_rate_rad_s) * (
+                formation.search_directed_torque_nm or gains.yaw.out_max)
     return state, search_setpoint(sysid, gains, formation, height, direction, t_s - since,
                                   back_away=close, torque_nm=torque)

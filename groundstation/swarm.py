@@ -251,6 +251,13 @@ class Swarm:
         """Whom each blimp follows or searches for (0: none), by system id (a copy)."""
         return dict(self.s.follows)
 
+    def regroups(self, sysid: int) -> bool:
+        """sysid follows a blimp that does not lead, kept on it through a handover (not the
+        follow tree's plan): it re-joins the leader by itself once it can (tick's joins)."""
+        target = self.s.follows[sysid]
+        return (sysid != self.s.leader and target not in (0, self.s.leader)
+                and sysid not in self.s.planned)
+
     @property
     def pending(self) -> int:
         return self.s.pending if self.s.phase is Phase.PENDING else 0

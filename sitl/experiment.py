@@ -56,7 +56,7 @@ class Variant:
     # the automatic handover's brake (Formation.handover_brake_per_m_s; 0: off, the default)
     handover_brake_per_m_s: float = 0.0
     # the automatic handover's yaw torque at full stick (Formation.handover_torque_nm; 0: the
-    # swarm's default, 0.012 N.m, the operator stick's)
+    # swarm's default, 0.018 N.m, the airframe's whole differential thrust)
     handover_torque_nm: float = 0.0
 
     def label(self) -> str:
@@ -1052,8 +1052,8 @@ def build_parser(prog: str = "blimp-sitl experiment") -> argparse.ArgumentParser
     ap.add_argument("--handover-torque", type=float, default=d.handover_torque_nm,
                     metavar="N_M",
                     help="the automatic handover's yaw torque at full stick (0: the swarm "
-                         "file's, 0.012 N.m, the operator stick's; the airframe gives up to "
-                         "0.018; docs/experiment.md)")
+                         "file's, 0.018 N.m, the airframe's whole differential thrust; the "
+                         "operator stick has 0.012; docs/experiment.md)")
     return ap
 
 

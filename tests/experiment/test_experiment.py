@@ -224,7 +224,7 @@ def test_the_handover_brake_reaches_the_ground_stations_config():
 def test_the_handover_torque_reaches_the_ground_stations_config():
     # --handover-torque T: the swarm's [formation] handover_torque_nm; 0 (the default) keeps
     # the swarm file's, the operator stick's 0.012 N.m
-    assert ex._config(ex.Variant()).formation.handover_torque_nm == 0.012
+    assert ex._config(ex.Variant()).formation.handover_torque_nm == 0.018
     assert "torque" not in ex.Variant().label()
     v = ex.variant_from(ex.build_parser().parse_args(["--handover-torque", "0.018"]))
     assert ex._config(v).formation.handover_torque_nm == 0.018

@@ -154,28 +154,28 @@ def test_the_automatic_handover_turns_the_old_leader_and_keeps_the_third_on_a_tr
 
 @pytest.mark.slow
 @pytest.mark.skipif(bool(SIM_MISSING), reason=SIM_MISSING or "ready")
-@pytest.mark.parametrize("change,contact_free", [({"handover_brake_per_m_s": 2.0}, True),
-                                                 ({"handover_torque_nm": 0.018}, False)],
-                         ids=["brake", "torque"])
-def test_a_faster_pivot_switches_within_three_seconds(change, contact_free):
-    """Two ways to cut the old leader's pivot, both off by default: the handover's brake (it
-    stops instead of coasting through the turn; docs/experiment.md "Braking the old leader";
-    measured 2.6 and 2.35 s, no contact) and the airframe's whole yaw torque, 0.018 N.m
-    instead of the operator stick's 0.012 ("The handover's yaw authority"; measured 2.7 and
-    2.65 s, one contact start, as the recorded flight has). Each switch of seed 1 then happens
-    within issue 16's 3.0 s, where the same seed as recorded takes 3.45 and 3.35-3.65 s (the
-    first trial of the default course's campaign, `_results`)."""
+@pytest.mark.parametrize("change,fast,contact_free", [({"handover_torque_nm": 0.012}, False, False),
+                                                      ({"handover_brake_per_m_s": 2.0}, True,
+                                                       True)],
+                         ids=["stick_torque", "brake"])
+def test_the_old_leader_pivots_within_three_seconds(change, fast, contact_free):
+    """The handover turns the old leader at the airframe's whole yaw torque, 0.018 N.m (the
+    default since docs/experiment.md "The regroup turned in advance"): each switch of seed 1
+    happens within issue 16's 3.0 s (measured 2.65 and 2.75 s, the first trial of the default
+    course's runs, `_results`). At the operator stick's 0.012 N.m, the default before, the
+    same seed takes 3.45 and 3.65 s (and touches twice); the brake on top of the whole torque
+    (off by default: "Braking the old leader") gives no more (2.7 and 2.8 s, no contact)."""
     from sitl import experiment as ex
 
-    faster = ex.run_trial(ex.TrialSpec(seed=1, switch=True, variant=ex.Variant(**change)))
+    other = ex.run_trial(ex.TrialSpec(seed=1, switch=True, variant=ex.Variant(**change)))
     plain = next(r for r in _by(_results("default"), True) if r.spec.seed == 1)
-    for result, fast in ((faster, True), (plain, False)):
+    for result, quick in ((other, fast), (plain, True)):
         done = [e for e in result.metrics["switch_timeline"] if e["switched_s"] is not None]
         assert len(done) == 2, result.metrics["switch_timeline"]
         took = [e["switched_s"] - e["requested_s"] for e in done]
-        assert all((t < 3.0) == fast for t in took), (fast, took)
-    assert faster.metrics["completed"]
-    assert (faster.collisions == 0) == contact_free
+        assert all((t < 3.0) == quick for t in took), (quick, took)
+    assert other.metrics["completed"]
+    assert (other.collisions == 0) == contact_free
 
 
 @pytest.mark.slow

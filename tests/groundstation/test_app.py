@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import mavlink_dialect
+from groundstation import formation
 from groundstation.app import CameraReader, GroundStation, Pipeline, Telemetry
 from groundstation.cli import main
 from groundstation.config import Formation, sitl_config
@@ -119,10 +120,18 @@ def test_followers_get_bearing_slots(what, slot, followers, expected):
     (False, (Role.SEARCHING, 2)),
 ])
 def test_pipeline_switch_with_mutual_visibility(keep, third):
-    cfg = sitl_config(3, formation=Formation(handover_keep_tracks=keep))
+    pipe = switched(keep)
+    assert pipe.swarm.leader == 2
+    assert (pipe.swarm.role(1), pipe.swarm.follows(1)) == (Role.FOLLOWER, 2)
+    assert (pipe.swarm.role(3), pipe.swarm.follows(3)) == third
+
+
+def switched(keep: bool, frames: int = 10, formation: Formation | None = None) -> Pipeline:
+    """Blimp 1 leads, 2 and 3 follow it; a switch to 2 is asked at the 6th frame, with 1 and
+    2 seeing each other and 3 seeing only 1."""
+    cfg = sitl_config(3, formation=formation or Formation(handover_keep_tracks=keep))
     pipe = Pipeline(cfg)
-    t = 0.0
-    for k in range(10):
+    for k in range(frames):
         t = k / 30
         img_of_2 = blank(seed=k)
         lo, hi = cfg.blimp(2).identity.hue_range
@@ -131,9 +140,27 @@ def test_pipeline_switch_with_mutual_visibility(keep, third):
         pipe.on_frame(2, t, leader_frame(cfg, seed=k))     # blimp 2 sees the leader
         pipe.on_frame(3, t, leader_frame(cfg, seed=k))     # blimp 3 sees only the leader
         pipe.step(t, OperatorOutput(OperatorCommand(), leader_request=2 if k == 5 else 0))
-    assert pipe.swarm.leader == 2
-    assert (pipe.swarm.role(1), pipe.swarm.follows(1)) == (Role.FOLLOWER, 2)
-    assert (pipe.swarm.role(3), pipe.swarm.follows(3)) == third
+    return pipe
+
+
+@pytest.mark.parametrize("pre_turn", [0.3, 0.0])
+def test_a_blimp_kept_on_the_old_leader_turns_toward_the_new_one(pre_turn):
+    # after the switch blimp 3 follows blimp 1 (seen dead ahead); the layout places the new
+    # leader 2 on its right: it holds 1 on the left of its frame, turned toward 2 (0: off)
+    pipe = switched(True, formation=Formation(regroup_pre_turn_rad=pre_turn))
+    assert (pipe.swarm.follows(3), pipe.swarm.regroups(3)) == (1, True)
+    places = {2: placed(2, 0.0, 0.0), 1: placed(1, 0.0, -2.0, math.pi / 2),
+              3: placed(3, -2.0, -1.2)}          # 1 ahead of 3, 2 ahead and to its right
+    pipe.layout_at = lambda t_s, leader=None: LayoutEstimate(t_s, 2, places)
+    t = 10 / 30
+    pipe.on_frame(3, t, leader_frame(pipe.cfg, seed=10))
+    pipe.step(t)
+    assert pipe.status[3].slot_mode == ("pre-turn" if pre_turn else "slot")
+    if pre_turn:
+        # the leader placed at its right: whom it follows held on the left of its frame
+        line = formation.sight_line(places[3], places[2], pipe.ahead[3])
+        assert line[1] > Formation().regroup_pre_turn_from_rad
+        assert pipe.status[3].setpoint.torque_z_nm > 0       # nose right, toward 2
 
 
 def placed(sysid, x, y, heading=0.0, observable=True):

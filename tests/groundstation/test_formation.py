@@ -234,15 +234,17 @@ def test_separation_backs_off_away_and_wins_over_slot_keeping():
     x, y = slot.position(AHEAD)
     own = estimate(2, x, y)
     # another follower 0.5 m to its right, level: inside the 0.5 m hull-to-hull margin. It
-    # backs off with its nose turned toward the other's side (bearing setpoint lower: the
-    # leader further left in its camera), so that moving backwards, along -nose, takes it
-    # left, away; the nose turned away would have backed it into the other
+    # backs off with its nose turned away from the other's side (bearing setpoint higher: the
+    # leader further right in its camera, the nose left), so that while it still drives on
+    # toward its target it is carried away (docs/experiment.md "The regroup turned in
+    # advance": turned toward the other, followers closing side by side ran into each other)
     cmd = formation.slot_command(F, slot, AHEAD, own, [own, estimate(3, x, y + 0.5)])
     assert cmd.mode == "separating"
     assert slot.range_m < cmd.range_m <= slot.range_m + F.separation_range_m
-    assert cmd.bearing_rad < slot.bearing_rad
     nose = slot.bearing_rad - cmd.bearing_rad            # > 0: turned right
-    assert -math.sin(nose) < 0                           # -nose's right component: left
+    assert -F.separation_turn_rad <= nose < 0            # left, away, within the bound
+    left = formation.slot_command(F, slot, AHEAD, own, [estimate(3, x, y - 0.5)])
+    assert slot.bearing_rad - left.bearing_rad > 0       # the other on its left: nose right
     # one well behind it: it moves on, closer to its target (by at most
     # separation_ahead_max_m), its nose turned away (flying on carries it away); the one
     # behind backs off
@@ -422,6 +424,24 @@ def test_handover_yaw_turns_the_short_way_and_brakes(bearing, rate, expect):
     assert formation.handover_yaw(F, None, rate) is None
 
 
+@pytest.mark.parametrize("line,bearing", [
+    ((1.2, 1.4), -F.regroup_pre_turn_rad),    # the leader placed on its right: nose right,
+    ((1.2, -2.0), F.regroup_pre_turn_rad),    # whom it follows on the left of its frame
+    ((1.2, 0.4), None),                       # near the axis: it turns there when it regroups
+    (None, None),                             # the layout does not place both
+])
+def test_a_blimp_kept_on_the_old_leader_turns_toward_the_new_one(line, bearing):
+    cmd = formation.SlotCommand(1.5, 0.05, "slot")
+    out = formation.pre_turn(F, cmd, line)
+    if bearing is None:
+        assert out == cmd
+    else:
+        assert out == formation.SlotCommand(1.5, pytest.approx(bearing), "pre-turn")
+        # within the frame, short of the edge guard
+        assert abs(out.bearing_rad) <= min(F.slot_bearing_max_rad, F.edge_guard_rad)
+    assert formation.pre_turn(replace(F, regroup_pre_turn_rad=0.0), cmd, line) == cmd
+
+
 def search_step(state, t, predicted, tr=None):
     inp = replace(inputs(following=False, tr=tr, target_height=None), predicted=predicted)
     return formation.step(state, G, F, 2, inp, t)
@@ -448,6 +468,11 @@ def test_directed_search_turns_straight_to_the_placed_bearing_and_brakes(bearing
     inp = replace(inputs(following=False, target_height=None), predicted=(2.0, bearing),
                   own_yaw_rate_rad_s=rate)
     _, sp = formation.step(formation.SlotState(), G, F, 2, inp, 0.0)
+    assert sp.torque_z_nm == pytest.approx(expect * F.search_directed_torque_nm)
+    assert F.search_directed_torque_nm > G.yaw.out_max     # the airframe's, not the loop's
+    # search_directed_torque_nm 0: the yaw loop's limit
+    _, sp = formation.step(formation.SlotState(), G,
+                           replace(F, search_directed_torque_nm=0.0), 2, inp, 0.0)
     assert sp.torque_z_nm == pytest.approx(expect * G.yaw.out_max)
     # without the gyro's rate, or with the gain 0: the scan's fixed torque toward it
     for f, r in ((F, None), (replace(F, search_directed_gain_per_rad=0.0), rate)):

@@ -353,8 +353,18 @@ def test_keep_tracks_joins_only_where_joins_allows():
     s.tick(1.1, sees_from(no_32))
     s.tick(1.5, sees_from(ALL), joins=lambda o, t: False)   # e.g. the leader too near
     assert roles(s)[3] == ("FOLLOWER", 1)
+    assert [k for k in ORDER if s.regroups(k)] == [3]      # kept on the old leader
     s.tick(1.6, sees_from(ALL), joins=lambda o, t: True)
     assert roles(s)[3] == ("FOLLOWER", 2)
+    assert not any(s.regroups(k) for k in ORDER)
+
+
+def test_a_blimp_the_follow_tree_placed_is_not_regrouping():
+    order = (1, 2, 3, 4)
+    s = Swarm(order, 1, search_timeout_s=5.0)
+    s.tick(0.0, sees_from({(a, b) for a in order for b in order if a != b}))
+    s.retarget(4, 2, 0.5)
+    assert s.follows(4) == 2 and not s.regroups(4)
 
 
 def test_keep_tracks_a_rebooted_leader_is_not_followed():

@@ -151,7 +151,8 @@ function roleText(b) {
     return b.look_round ? "LEADER (look-round)" : "LEADER";
   }
   if (b.role === "follower") {
-    const how = { slot: "at its slot", separating: "keeping apart", fallback: "distance/bearing only" }[b.slot_mode];
+    const how = { slot: "at its slot", separating: "keeping apart", holding: "holding", "pre-turn": "turning toward the leader",
+                  fallback: "distance/bearing only" }[b.slot_mode];
     return `follows ${b.follows}` + (how ? ` (${how})` : "");
   }
   if (b.role === "searching") return `searching for ${b.follows}`;
