@@ -446,7 +446,7 @@ class Swarm:
             if role not in (Role.FOLLOWER, Role.SEARCHING):
                 continue
             target = self.s.follows[sysid]
-            if target not in (0, leader) and sysid not in self.s.planned and joins(sysid, leader):
+            if self.regroups(sysid) and joins(sysid, leader):
                 # it follows a follower and holds a valid track of the leader: it re-joins the
                 # leader (never a cycle: the leader follows nobody)
                 self.s.follows[sysid] = leader
